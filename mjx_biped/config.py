@@ -1,0 +1,280 @@
+"""Frozen configuration dataclasses for the environment and for training.
+
+Every number the environment uses lives here, with its unit in the comment. Derived values
+are properties, never written back. Overrides come from `with_overrides(cfg, ["a.b=1"])`,
+parsed once onto the tree, so the CLIs need no flag per field.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import json
+import typing
+from dataclasses import dataclass, field
+from typing import Any
+
+
+class CurriculumStage(enum.IntEnum):
+    """The three stages of the guided curriculum, then done."""
+
+    TERRAIN = 1
+    GUIDE = 2
+    PERTURB = 3
+    DONE = 4
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Physics and control timing."""
+
+    control_hz: float = 120.0  # policy/control rate (Hz); the paper's 120 Hz
+    substeps: int = 2  # physics steps per control step; timestep = 1 / (control_hz * substeps)
+    solver_iterations: int = 4  # Newton iterations (speed/accuracy trade)
+    ls_iterations: int = 8  # line-search iterations
+    impl: str = "jax"  # MJX implementation ("jax"; "warp" where mujoco_warp is installed)
+    model_dir: str = ""  # folder holding scene.xml/biped.xml; "" = the repo's models/mjcf
+
+    @property
+    def control_dt(self) -> float:
+        """Seconds per control step."""
+        return 1.0 / self.control_hz
+
+    @property
+    def timestep(self) -> float:
+        """Seconds per physics step."""
+        return self.control_dt / self.substeps
+
+
+@dataclass(frozen=True)
+class GaitConfig:
+    """The hand-designed target walk (gait.py): a sagittal-plane IK trajectory."""
+
+    step_time: float = 0.5  # s per step (one segment); 0.5 s x 0.5 m = 1 m/s
+    step_length: float = 0.5  # m, foot displacement per step
+    hip_height: float = 0.78  # m, hip-pitch axis above the ground during the walk (a crouch)
+    foot_lift: float = 0.08  # m, peak swing-foot clearance
+    link: bool = True  # restart the target at the landing foot's segment (False: "no link")
+
+    @property
+    def speed(self) -> float:
+        """Walking speed the target trajectory implies (m/s)."""
+        return self.step_length / self.step_time
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Weight w and sharpness c of each term w * exp(-c * e) (act: w * sum(a^2)).
+
+    The paper gives no numbers. These follow DeepMimic's proportions (imitation terms
+    dominate, task term second): pos and goal carry most of the reward so the guided
+    robot is rewarded for following the target walk at the goal speed; base keeps the
+    trunk upright; vel and step are small shaping terms; act is a small torque penalty
+    (at most 0.024 per step with 12 saturated actions, about 2% of the maximal reward).
+    """
+
+    goal_w: float = 0.30
+    goal_c: float = 2.0  # per (m/s)^2 of heading-velocity error
+    pos_w: float = 0.30
+    pos_c: float = 1.0  # per rad^2 summed over 12 joints
+    vel_w: float = 0.10
+    vel_c: float = 0.005  # per (rad/s)^2 summed over 12 joints
+    base_w: float = 0.20
+    base_c: float = 10.0  # per m^2 of height error + rad^2 of roll and pitch
+    step_w: float = 0.10
+    step_c: float = 20.0  # per m^2 of left/right step-length difference
+    act_w: float = -0.002  # per unit action^2 (actions in [-1, 1])
+
+
+@dataclass(frozen=True)
+class GuideConfig:
+    """PD guide forces (never observed by the policy), scaled by the env's guide level f."""
+
+    base_kp_lin: tuple[float, float, float] = (0.0, 1500.0, 2500.0)  # N/m on (forward, lateral, z)
+    base_kd_lin: tuple[float, float, float] = (300.0, 200.0, 200.0)  # N s/m
+    base_kp_rot: tuple[float, float, float] = (400.0, 400.0, 200.0)  # N m/rad (roll, pitch, yaw)
+    base_kd_rot: tuple[float, float, float] = (40.0, 40.0, 20.0)  # N m s/rad
+    joint_kp: float = 150.0  # N m/rad on each of the 12 joints
+    joint_kd: float = 5.0  # N m s/rad
+    on_base: bool = True  # apply the base wrench
+    on_joints: bool = True  # apply the joint PD ("guide on base only" sets False)
+    initial_level: float = 1.0  # f at the start (1 = full gains)
+
+
+@dataclass(frozen=True)
+class PerturbConfig:
+    """Random impulses on the base."""
+
+    rate_hz: float = 2.5  # mean impulses per second (Bernoulli per control step)
+    duration_steps: int = 1  # control steps an impulse lasts
+    initial_magnitude: float = 50.0  # p at the start (N on forces, N m on torques)
+
+
+@dataclass(frozen=True)
+class TerrainConfig:
+    """Which terrain and how its tile grid is laid out."""
+
+    kind: str = "flat"  # one of mjx_biped.terrain.TERRAINS
+    layout: str = "train"  # "train" (two artifacts) or "eval" (seven)
+    n_levels: int = 10  # rows of the tile grid: difficulties 1..n_levels
+    levels: tuple[int, ...] = ()  # explicit difficulties for the rows instead (eval: one level)
+    n_variants: int = 8  # columns: random samples per difficulty
+    seed: int = 0  # terrain generation seed
+    initial_difficulty: int = 1  # d at the start (1..12)
+
+
+@dataclass(frozen=True)
+class TerminationConfig:
+    """When an episode ends."""
+
+    min_height: float = 0.55  # m, base above the walking surface; lower is a fall
+    max_tilt: float = 0.8  # rad, roll or pitch beyond this is a fall
+    max_lateral: float = 0.0  # m off the path centreline that ends it (0 = off; pits do it)
+    time_limit: float = 20.0  # s per episode
+    end_margin: float = 0.0  # m before the path end that already counts as reaching it
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything `make_env` needs."""
+
+    sim: SimConfig = field(default_factory=SimConfig)
+    gait: GaitConfig = field(default_factory=GaitConfig)
+    rewards: RewardWeights = field(default_factory=RewardWeights)
+    guide: GuideConfig = field(default_factory=GuideConfig)
+    perturb: PerturbConfig = field(default_factory=PerturbConfig)
+    terrain: TerrainConfig = field(default_factory=TerrainConfig)
+    termination: TerminationConfig = field(default_factory=TerminationConfig)
+    goal_speed: float = 1.0  # m/s along the path (goal reward and guide target)
+    spawn_height: float = 0.0  # m above the nominal pose's sole-on-ground height at respawn
+
+    @property
+    def episode_steps(self) -> int:
+        """Control steps in the time limit."""
+        return int(round(self.termination.time_limit * self.sim.control_hz))
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """Brax PPO hyperparameters (passed to brax.training.agents.ppo.train)."""
+
+    num_envs: int = 4096
+    num_timesteps: int = 100_000_000
+    unroll_length: int = 20
+    batch_size: int = 256
+    num_minibatches: int = 32
+    num_updates_per_batch: int = 4
+    learning_rate: float = 3e-4
+    entropy_cost: float = 1e-3
+    discounting: float = 0.99
+    gae_lambda: float = 0.95
+    clipping_epsilon: float = 0.2
+    reward_scaling: float = 1.0
+    max_grad_norm: float = 1.0
+    normalize_observations: bool = True
+    policy_hidden: tuple[int, ...] = (256, 256, 128)
+    value_hidden: tuple[int, ...] = (256, 256, 128)
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """A training run: env + PPO + bookkeeping."""
+
+    env: EnvConfig = field(default_factory=EnvConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    seed: int = 0
+    num_evals: int = 20  # progress reports (and checkpoints) over the run
+    eval_trials: int = 128  # trials per periodic evaluation (eval.py defaults to 500)
+    eval_difficulty: int = 10
+    guide_always_on: bool = False  # hold the guide at full strength throughout (a test switch)
+
+
+# --------------------------------------------------------------------------------------
+# Overrides and JSON round trip.
+
+
+def _convert(value: str, typ: Any, key: str) -> Any:
+    """Parse one override string into the field's type."""
+    origin = typing.get_origin(typ)
+    try:
+        if typ is bool:
+            low = value.lower()
+            if low in ("1", "true", "yes", "on"):
+                return True
+            if low in ("0", "false", "no", "off"):
+                return False
+            raise ValueError
+        if typ in (int, float, str):
+            return typ(value)
+        if origin is tuple:
+            inner = typing.get_args(typ)[0]
+            parts = [p for p in value.strip("()[] ").split(",") if p.strip()]
+            return tuple(inner(p) for p in parts)
+    except ValueError:
+        pass
+    raise ValueError(f"override {key}={value!r}: expected a value of type {_type_name(typ)}")
+
+
+def _type_name(typ: Any) -> str:
+    return getattr(typ, "__name__", str(typ))
+
+
+def with_overrides(cfg: Any, overrides: list[str] | tuple[str, ...]) -> Any:
+    """Apply dotted `key=value` overrides to a frozen dataclass tree (returns a new tree)."""
+    for item in overrides:
+        if "=" not in item:
+            raise ValueError(f"override {item!r} is not of the form key=value (e.g. ppo.num_envs=64)")
+        key, value = item.split("=", 1)
+        cfg = _set_path(cfg, key.strip().split("."), value.strip(), key.strip())
+    return cfg
+
+
+def _set_path(node: Any, path: list[str], value: str, full_key: str) -> Any:
+    hints = typing.get_type_hints(type(node))
+    names = [f.name for f in dataclasses.fields(node)]
+    head = path[0]
+    if head not in names:
+        raise ValueError(f"unknown config key {full_key!r}: {type(node).__name__} has {', '.join(names)}")
+    current = getattr(node, head)
+    if len(path) == 1:
+        if dataclasses.is_dataclass(current):
+            raise ValueError(f"config key {full_key!r} is a section; name one of its fields")
+        return dataclasses.replace(node, **{head: _convert(value, hints[head], full_key)})
+    if not dataclasses.is_dataclass(current):
+        raise ValueError(f"config key {full_key!r}: {head!r} is not a section")
+    return dataclasses.replace(node, **{head: _set_path(current, path[1:], value, full_key)})
+
+
+def to_dict(cfg: Any) -> dict:
+    """A JSON-ready dict of a config tree."""
+    return dataclasses.asdict(cfg)
+
+
+def from_dict(cls: type, data: dict) -> Any:
+    """Rebuild a config tree of type `cls` from `to_dict` output (unknown keys are an error)."""
+    hints = typing.get_type_hints(cls)
+    kwargs = {}
+    names = {f.name for f in dataclasses.fields(cls)}
+    for key, value in data.items():
+        if key not in names:
+            raise ValueError(f"unknown config key {key!r} for {cls.__name__}")
+        typ = hints[key]
+        if dataclasses.is_dataclass(typ):
+            kwargs[key] = from_dict(typ, value)
+        elif typing.get_origin(typ) is tuple:
+            kwargs[key] = tuple(value)
+        else:
+            kwargs[key] = value
+    return cls(**kwargs)
+
+
+def save_json(cfg: Any, path: str) -> None:
+    """Write a config tree as JSON."""
+    with open(path, "w") as f:
+        json.dump(to_dict(cfg), f, indent=2, sort_keys=True)
+
+
+def load_json(cls: type, path: str) -> Any:
+    """Read a config tree of type `cls` from JSON."""
+    with open(path) as f:
+        return from_dict(cls, json.load(f))

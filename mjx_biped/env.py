@@ -1,0 +1,335 @@
+"""BipedEnv: reset / step on MJX states, a thin orchestrator over the package's modules.
+
+`make_env` builds the MuJoCo model once (MJCF + the terrain tile grid in the heightfield),
+puts it on the device and keeps only static things on the env object. Everything that
+changes lives in the `State`: the `mjx.Data` (as `pipeline_state`), the observation and,
+under `info["env"]`, one typed `EnvInfo` with the episode bookkeeping and the curriculum
+levels. `reset` and `step` are pure, jittable and vmappable; Brax PPO drives them through
+`wrappers.wrap_for_training`, which owns the auto-reset.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from brax.envs.base import Env, State
+from flax import struct
+from mujoco import mjx
+
+from mjx_biped import curriculum, gait, guide, paths, rewards, sensing, terrain
+from mjx_biped.config import EnvConfig
+from mjx_biped.robot import TERRAIN_GEOM, TERRAIN_HFIELD, Robot, model_dir, resolve
+
+OBS_STATE = "state"
+
+
+@struct.dataclass
+class EnvInfo:
+    """Per-env bookkeeping carried in `State.info["env"]`."""
+
+    rng: jax.Array
+    levels: curriculum.Levels
+    variant: jax.Array  # int32, column of the terrain grid this episode runs on
+    gait: gait.GaitState
+    perturb: guide.PerturbState
+    contact: jax.Array  # (8,) bool, sole contacts after the last step
+    steps: jax.Array  # int32, control steps in this episode
+    progress: jax.Array  # m along the path (projection of the base)
+    max_progress: jax.Array  # m, furthest progress this episode
+    path_length: jax.Array  # m
+
+
+@dataclasses.dataclass(frozen=True)
+class TerrainTables:
+    """The terrain grid as device arrays the step indexes per env."""
+
+    heights: jax.Array  # (NX, NY) m
+    origin: jax.Array  # (2,) world xy of heights[0, 0]
+    cell: float
+    levels: jax.Array  # (L,) difficulty of each grid row
+    path: jax.Array  # (L, V, P, 2)
+    path_cum: jax.Array  # (L, V, P)
+    path_length: jax.Array  # (L, V)
+    spawn: jax.Array  # (L, V, 3) x, y, yaw
+
+
+def _hfield_layout(spec: mujoco.MjSpec, grid: terrain.TerrainGrid) -> np.ndarray:
+    """Size the scene's hfield and place its geom for the grid; returns the elevation data.
+
+    MuJoCo stores elevation normalised to [0, 1] and scaled by size[2] above the geom's z:
+    the geom sits at the grid's lowest height and size[2] spans its range.
+    """
+    heights = np.asarray(grid.heights, np.float64)
+    nx, ny = heights.shape
+    lo, hi = float(heights.min()), float(heights.max())
+    span = max(hi - lo, 1e-3)
+    hf = spec.hfield(TERRAIN_HFIELD)
+    hf.nrow, hf.ncol = ny, nx  # MuJoCo rows run along y, columns along x
+    rx, ry = (nx - 1) * grid.cell / 2, (ny - 1) * grid.cell / 2
+    hf.size = [rx, ry, span, 0.1]
+    origin = np.asarray(grid.origin, np.float64)
+    spec.geom(TERRAIN_GEOM).pos = [origin[0] + rx, origin[1] + ry, lo]
+    elevation = ((heights.T - lo) / span).astype(np.float32).ravel()
+    hf.userdata = elevation  # already in [0, 1]; written again after compiling, exactly
+    return elevation
+
+
+def build_model(cfg: EnvConfig, grid: terrain.TerrainGrid) -> mujoco.MjModel:
+    """Compile scene.xml with the terrain grid and the config's physics settings."""
+    spec = mujoco.MjSpec.from_file(str(model_dir(cfg.sim.model_dir) / "scene.xml"))
+    elevation = _hfield_layout(spec, grid)
+    spec.option.timestep = cfg.sim.timestep
+    spec.option.iterations = cfg.sim.solver_iterations
+    spec.option.ls_iterations = cfg.sim.ls_iterations
+    model = spec.compile()
+    hf = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_HFIELD, TERRAIN_HFIELD)
+    adr = model.hfield_adr[hf]
+    model.hfield_data[adr: adr + elevation.size] = elevation
+    return model
+
+
+class BipedEnv(Env):
+    """The biped on one terrain type; each env of a batch on its own tile and levels."""
+
+    def __init__(self, cfg: EnvConfig, grid: terrain.TerrainGrid):
+        self.cfg = cfg
+        self.grid = grid
+        self.mj_model = build_model(cfg, grid)
+        self.robot: Robot = resolve(self.mj_model)
+        self.mjx_model = mjx.put_model(self.mj_model, impl=cfg.sim.impl)
+        self.trajectory = jnp.asarray(
+            gait.make_trajectory(cfg.gait, self.robot, cfg.sim.control_hz))
+        self.nominal_height = cfg.gait.hip_height + self.robot.hip_below_base
+        self.tables = TerrainTables(
+            heights=jnp.asarray(grid.heights, jnp.float32),
+            origin=jnp.asarray(grid.origin, jnp.float32),
+            cell=float(grid.cell),
+            levels=jnp.asarray(grid.levels, jnp.int32),
+            path=jnp.asarray(grid.path, jnp.float32),
+            path_cum=jnp.asarray(grid.path_cum, jnp.float32),
+            path_length=jnp.asarray(grid.path_length, jnp.float32),
+            spawn=jnp.asarray(grid.spawn, jnp.float32),
+        )
+        self._data0 = mjx.make_data(self.mjx_model)
+        self._sole_geoms = jnp.asarray(self.robot.sole_geoms)
+        self._min_swing_steps = max(1, int(round(0.2 * cfg.gait.step_time * cfg.sim.control_hz)))
+
+    # ---- Brax Env interface -----------------------------------------------------------
+    @property
+    def observation_size(self) -> dict[str, tuple[int, ...]]:
+        """Observation shapes by key, derived from a traced reset."""
+        obs = jax.eval_shape(self.reset, jax.random.PRNGKey(0)).obs
+        return {k: v.shape for k, v in obs.items()}
+
+    @property
+    def action_size(self) -> int:
+        """12 joint torques."""
+        return len(self.robot.actuator)
+
+    @property
+    def backend(self) -> str:
+        """Physics backend name."""
+        return "mjx"
+
+    def reset(self, rng: jax.Array) -> State:
+        """A fresh episode at the config's initial levels."""
+        return self.reset_at(rng, curriculum.initial_levels(self.cfg))
+
+    def reset_at(self, rng: jax.Array, levels: curriculum.Levels) -> State:
+        """A fresh episode on a random tile of `levels.difficulty`, at the path start."""
+        rng, k_variant = jax.random.split(rng)
+        n_variants = self.tables.path.shape[1]
+        variant = jax.random.randint(k_variant, (), 0, n_variants)
+        row = self._row(levels.difficulty)
+        spawn = self.tables.spawn[row, variant]
+        ground = paths.ground_height(self.tables.heights, self.tables.cell, self.tables.origin,
+                                     spawn[:2])
+        r = self.robot
+        qpos = jnp.zeros(self.mj_model.nq)
+        qpos = qpos.at[r.root_qpos: r.root_qpos + 3].set(
+            jnp.array([spawn[0], spawn[1], ground + self.nominal_height + self.cfg.spawn_height]))
+        half = spawn[2] / 2
+        qpos = qpos.at[r.root_qpos + 3: r.root_qpos + 7].set(
+            jnp.array([jnp.cos(half), 0.0, 0.0, jnp.sin(half)]))
+        gait_state = gait.initial_state()
+        qpos = qpos.at[r.joint_qpos].set(self.trajectory[gait_state.index])
+        data = self._data0.replace(qpos=qpos, qvel=jnp.zeros(self.mj_model.nv))
+        data = mjx.forward(self.mjx_model, data)
+        contact = sensing.sole_contacts(data, self._sole_geoms)
+        progress, _, _ = paths.project(self.tables.path[row, variant],
+                                       self.tables.path_cum[row, variant], qpos[:2])
+        info = EnvInfo(
+            rng=rng, levels=levels, variant=variant.astype(jnp.int32), gait=gait_state,
+            perturb=guide.no_perturbation(), contact=contact, steps=jnp.int32(0),
+            progress=progress, max_progress=progress,
+            path_length=self.tables.path_length[row, variant],
+        )
+        height = qpos[2] - ground
+        obs = self._observe(data, info, contact, height)
+        metrics = {name: jnp.float32(0.0) for name in self.metric_names()}
+        return State(pipeline_state=data, obs=obs, reward=jnp.float32(0.0),
+                     done=jnp.float32(0.0), metrics=metrics,
+                     info={"env": info, "truncation": jnp.float32(0.0)})
+
+    def step(self, state: State, action: jax.Array) -> State:
+        """One 120 Hz control step: torques + guide + perturbation, physics, sensing, reward."""
+        if action.shape != (self.action_size,):
+            raise ValueError(
+                f"action must have shape ({self.action_size},) for one env, got "
+                f"{tuple(action.shape)}; jax.vmap the step over a batch")
+        cfg, r, info = self.cfg, self.robot, state.info["env"]
+        data: mjx.Data = state.pipeline_state
+        rng, k_perturb = jax.random.split(info.rng)
+        row = self._row(info.levels.difficulty)
+        path = self.tables.path[row, info.variant]
+        cum = self.tables.path_cum[row, info.variant]
+
+        action = jnp.clip(action, -1.0, 1.0)
+        q, qd = data.qpos[r.joint_qpos], data.qvel[r.joint_qvel]
+        q_target = self.trajectory[info.gait.index]
+        tau_guide = guide.joint_torques(cfg.guide, info.levels.guide, q, qd, q_target)
+        pos, _, rpy = sensing.base_pose(data, r)
+        lin, ang = sensing.base_velocity_world(data, r)
+        _, lateral, heading = paths.project(path, cum, pos[:2])
+        ground = self._ground(pos[:2])
+        wrench = guide.base_wrench(cfg.guide, info.levels.guide, pos, lin, rpy, ang, heading,
+                                   lateral, ground + self.nominal_height, cfg.goal_speed)
+        perturb = guide.perturb_step(cfg.perturb, info.perturb, info.levels.perturb,
+                                     cfg.sim.control_hz, k_perturb)
+        wrench = wrench + guide.perturb_wrench(perturb)
+        data = data.replace(
+            ctrl=action * jnp.asarray(r.torque_limit),
+            qfrc_applied=jnp.zeros(self.mj_model.nv).at[r.joint_qvel].set(tau_guide),
+            xfrc_applied=jnp.zeros((self.mj_model.nbody, 6)).at[r.base_body].set(wrench),
+        )
+        data = jax.lax.fori_loop(0, cfg.sim.substeps,
+                                 lambda _, d: mjx.step(self.mjx_model, d), data)
+        return self._after_physics(state, data, info, action, rng, perturb, path, cum)
+
+    # ---- pieces of the step ------------------------------------------------------------
+    def _after_physics(self, state: State, data: mjx.Data, info: EnvInfo, action: jax.Array,
+                       rng: jax.Array, perturb: guide.PerturbState, path: jax.Array,
+                       cum: jax.Array) -> State:
+        cfg, r = self.cfg, self.robot
+        finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
+        contact = sensing.sole_contacts(data, self._sole_geoms)
+        pos, _, rpy = sensing.base_pose(data, r)
+        lin, _ = sensing.base_velocity_world(data, r)
+        progress, lateral, heading = paths.project(path, cum, pos[:2])
+        ground = self._ground(pos[:2])
+        height = pos[2] - ground
+
+        # Target walk: detect the swing foot's landing, measure the step, advance the table.
+        landed = gait.touchdown(info.gait, contact.reshape(2, 4), info.contact.reshape(2, 4),
+                                self._min_swing_steps)
+        feet = jnp.mean(data.geom_xpos[r.sole_geoms].reshape(2, 4, 3), axis=1)
+        direction = jnp.array([jnp.cos(heading), jnp.sin(heading)])
+        lead = jnp.dot(feet[:, :2], direction)  # right, left foot along the path direction
+        swing = info.gait.swing_left.astype(jnp.int32)
+        step_length = lead[swing] - lead[1 - swing]
+        gait_state = gait.advance(info.gait, landed, step_length, self.trajectory.shape[0],
+                                  cfg.gait.link)
+
+        inputs = rewards.RewardInputs(
+            heading_vel=jnp.dot(lin[:2], direction), goal_speed=jnp.float32(cfg.goal_speed),
+            joint_pos=data.qpos[r.joint_qpos], target_pos=self.trajectory[gait_state.index],
+            joint_vel=data.qvel[r.joint_qvel], height_error=height - self.nominal_height,
+            roll=rpy[0], pitch=rpy[1], landed=landed, step_lengths=gait_state.last_step,
+            action=action)
+        reward, terms = rewards.compute(inputs, cfg.rewards)
+
+        t = cfg.termination
+        fall = (height < t.min_height) | (jnp.abs(rpy[0]) > t.max_tilt) | (
+            jnp.abs(rpy[1]) > t.max_tilt)
+        if t.max_lateral > 0:
+            fall = fall | (jnp.abs(lateral) > t.max_lateral)
+        success = progress >= info.path_length - t.end_margin
+        steps = info.steps + 1
+        timeout = steps >= cfg.episode_steps
+        nonfinite = ~finite
+        fall = fall & finite
+        success = success & finite & ~fall
+        done = fall | success | timeout | nonfinite
+        # Success and time limit end the episode without being terminal states for the value
+        # function (Brax masks truncated steps), so finishing the path is never punished.
+        truncation = (timeout | success) & ~fall & ~nonfinite
+
+        max_progress = jnp.where(finite, jnp.maximum(info.max_progress, progress),
+                                 info.max_progress)
+        new_info = info.replace(
+            rng=rng, gait=gait_state, perturb=perturb, contact=contact, steps=steps,
+            progress=jnp.where(finite, progress, info.progress), max_progress=max_progress)
+        obs = self._observe(data, new_info, contact, height, prev_contact=info.contact)
+        obs = jax.tree_util.tree_map(lambda x: jnp.where(jnp.isfinite(x), x, 0.0), obs)
+        reward = jnp.where(finite, reward, 0.0)
+        terms = {k: jnp.where(finite, v, 0.0) for k, v in terms.items()}
+        metrics = {
+            **terms,
+            "distance": new_info.max_progress,
+            "distance_frac": jnp.clip(new_info.max_progress / info.path_length, 0.0, 1.0),
+            "success": success.astype(jnp.float32),
+            "fall": fall.astype(jnp.float32),
+            "timeout": (timeout & ~fall & ~success & finite).astype(jnp.float32),
+            "nonfinite": nonfinite.astype(jnp.float32),
+            "difficulty": info.levels.difficulty.astype(jnp.float32),
+            "guide_level": info.levels.guide,
+            "perturb_level": info.levels.perturb,
+        }
+        return state.replace(
+            pipeline_state=data, obs=obs, reward=reward, done=done.astype(jnp.float32),
+            metrics=metrics,
+            info={**state.info, "env": new_info, "truncation": truncation.astype(jnp.float32)})
+
+    def _observe(self, data: mjx.Data, info: EnvInfo, contact: jax.Array, height: jax.Array,
+                 prev_contact: jax.Array | None = None) -> dict[str, jax.Array]:
+        prev = contact if prev_contact is None else prev_contact
+        rs = sensing.robot_state(data, self.robot, contact, prev, height,
+                                 gait.swing_indicators(info.gait))
+        return {OBS_STATE: rs}
+
+    def _row(self, difficulty: jax.Array) -> jax.Array:
+        """Grid row holding `difficulty` (the nearest row if the grid lacks it)."""
+        return jnp.argmin(jnp.abs(self.tables.levels - difficulty))
+
+    def _ground(self, xy: jax.Array) -> jax.Array:
+        return paths.ground_height(self.tables.heights, self.tables.cell, self.tables.origin, xy)
+
+    @staticmethod
+    def metric_names() -> tuple[str, ...]:
+        """Keys of `State.metrics` (per step)."""
+        return tuple(f"reward/{n}" for n in rewards.REWARD_TERMS) + (
+            "distance", "distance_frac", "success", "fall", "timeout", "nonfinite",
+            "difficulty", "guide_level", "perturb_level")
+
+    # ---- inspection ----------------------------------------------------------------------
+    def to_mujoco(self, state: State, i: int | None = None) -> tuple[mujoco.MjModel, mujoco.MjData]:
+        """A plain MuJoCo model/data pair for env `i` of a batched state (None: unbatched)."""
+        data = state.pipeline_state
+        pick = (lambda x: np.asarray(x)) if i is None else (lambda x: np.asarray(x[i]))
+        d = mujoco.MjData(self.mj_model)
+        d.qpos[:] = pick(data.qpos)
+        d.qvel[:] = pick(data.qvel)
+        d.ctrl[:] = pick(data.ctrl)
+        d.qfrc_applied[:] = pick(data.qfrc_applied)
+        d.xfrc_applied[:] = pick(data.xfrc_applied)
+        d.time = float(pick(data.time))
+        mujoco.mj_forward(self.mj_model, d)
+        return self.mj_model, d
+
+
+def make_env(terrain_kind: str = "flat", config: EnvConfig | None = None, **terrain_overrides: Any
+             ) -> BipedEnv:
+    """Build the environment for one terrain type (flat, gaps, hurdles, stairs, steps)."""
+    cfg = config or EnvConfig()
+    if terrain_kind not in terrain.TERRAINS:
+        raise ValueError(f"unknown terrain {terrain_kind!r}; valid: {', '.join(terrain.TERRAINS)}")
+    tcfg = dataclasses.replace(cfg.terrain, kind=terrain_kind, **terrain_overrides)
+    cfg = dataclasses.replace(cfg, terrain=tcfg)
+    grid = terrain.build_grid(tcfg.kind, tcfg.n_levels, tcfg.n_variants, tcfg.seed,
+                              layout=tcfg.layout, levels=tcfg.levels or None)
+    return BipedEnv(cfg, grid)

@@ -1,0 +1,81 @@
+"""Guide forces (a moving gantry on the base, PD on the joints) and random perturbations.
+
+Both are mechanics of the environment, scaled by levels held in each env's state (guide
+level f in [0, 1], perturbation magnitude p in N), and never observed by the policy.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from mjx_biped.config import GuideConfig, PerturbConfig
+from mjx_biped.paths import wrap_angle
+from mjx_biped.sensing import yaw_rotation
+
+
+def base_wrench(cfg: GuideConfig, level: jax.Array, pos: jax.Array, lin_vel: jax.Array,
+                rpy: jax.Array, ang_vel: jax.Array, path_heading: jax.Array,
+                lateral: jax.Array, target_height: jax.Array, goal_speed: float) -> jax.Array:
+    """The 6-DOF PD wrench (world force, world torque) of the gantry on the base, (6,).
+
+    Targets: speed `goal_speed` along the path heading, no lateral offset from the centreline,
+    z at `target_height`, roll and pitch zero, yaw along the path, all other velocities zero.
+    Gains act in the path frame (forward, lateral, up), so a curve turns the gantry with it.
+    """
+    to_world = yaw_rotation(path_heading)
+    v_path = to_world.T @ lin_vel
+    kp_lin, kd_lin = jnp.array(cfg.base_kp_lin), jnp.array(cfg.base_kd_lin)
+    pos_err = jnp.array([0.0, -lateral, target_height - pos[2]])  # no target on forward position
+    vel_err = jnp.array([goal_speed, 0.0, 0.0]) - v_path
+    force = to_world @ (kp_lin * pos_err + kd_lin * vel_err)
+    # Roll and pitch errors act about the heading frame's x and y; yaw about world z.
+    kp_rot, kd_rot = jnp.array(cfg.base_kp_rot), jnp.array(cfg.base_kd_rot)
+    heading_to_world = yaw_rotation(rpy[2])
+    ang_err = jnp.array([-rpy[0], -rpy[1], wrap_angle(path_heading - rpy[2])])
+    torque = heading_to_world @ (kp_rot * ang_err) - heading_to_world @ (
+        kd_rot * (heading_to_world.T @ ang_vel))
+    scale = level * float(cfg.on_base)
+    return scale * jnp.concatenate([force, torque])
+
+
+def joint_torques(cfg: GuideConfig, level: jax.Array, q: jax.Array, qd: jax.Array,
+                  q_target: jax.Array) -> jax.Array:
+    """PD torques (N m) toward the target walk, target velocity zero, (12,)."""
+    scale = level * float(cfg.on_joints)
+    return scale * (cfg.joint_kp * (q_target - q) - cfg.joint_kd * qd)
+
+
+@struct.dataclass
+class PerturbState:
+    """The impulse now acting on the base."""
+
+    wrench: jax.Array  # (6,) world force (N) and torque (N m)
+    steps_left: jax.Array  # int32, control steps it still acts
+
+
+def no_perturbation() -> PerturbState:
+    """No impulse acting."""
+    return PerturbState(wrench=jnp.zeros(6), steps_left=jnp.int32(0))
+
+
+def perturb_step(cfg: PerturbConfig, state: PerturbState, magnitude: jax.Array,
+                 control_hz: float, rng: jax.Array) -> PerturbState:
+    """Advance the impulse process one control step.
+
+    A new impulse starts with probability rate/control_hz per step (random intervals, about
+    `rate_hz` a second), each of the 6 DOF drawn from U(-p, p), and lasts `duration_steps`.
+    """
+    k_start, k_draw = jax.random.split(rng)
+    start = (state.steps_left <= 0) & (jax.random.uniform(k_start) < cfg.rate_hz / control_hz)
+    draw = jax.random.uniform(k_draw, (6,), minval=-1.0, maxval=1.0) * magnitude
+    active = state.steps_left > 0
+    wrench = jnp.where(start, draw, jnp.where(active, state.wrench, 0.0))
+    left = jnp.where(start, cfg.duration_steps, jnp.maximum(state.steps_left - 1, 0))
+    return PerturbState(wrench=wrench, steps_left=left.astype(jnp.int32))
+
+
+def perturb_wrench(state: PerturbState) -> jax.Array:
+    """The wrench to apply this step (zero when none acts)."""
+    return jnp.where(state.steps_left > 0, state.wrench, 0.0)

@@ -1,0 +1,57 @@
+"""Path and heightfield geometry in JAX, for the jitted env step.
+
+The terrain generators (terrain.py, numpy) produce each sample's centreline as a padded
+polyline; these functions project the robot onto it (distance travelled, lateral offset,
+heading) and look up the walking-surface height under a point.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+
+def project(path: jax.Array, cum: jax.Array, xy: jax.Array) -> tuple[jax.Array, ...]:
+    """Project a point onto a polyline.
+
+    path: (P, 2) points (padding repeats the last point); cum: (P,) arc length at each point;
+    xy: (2,). Returns (progress along the path in m, signed lateral offset in m, left positive,
+    heading of the nearest segment in rad).
+    """
+    a, b = path[:-1], path[1:]
+    seg = b - a
+    seg_len2 = jnp.sum(seg**2, axis=-1)
+    valid = seg_len2 > 1e-12  # padding segments have zero length
+    t = jnp.clip(jnp.sum((xy - a) * seg, axis=-1) / jnp.where(valid, seg_len2, 1.0), 0.0, 1.0)
+    foot = a + t[:, None] * seg
+    dist2 = jnp.where(valid, jnp.sum((xy - foot) ** 2, axis=-1), jnp.inf)
+    i = jnp.argmin(dist2)
+    seg_len = jnp.sqrt(jnp.where(valid[i], seg_len2[i], 1.0))
+    progress = cum[i] + t[i] * seg_len
+    d = seg[i] / seg_len
+    rel = xy - a[i]
+    lateral = d[0] * rel[1] - d[1] * rel[0]
+    heading = jnp.arctan2(d[1], d[0])
+    return progress, lateral, heading
+
+
+def ground_height(heights: jax.Array, cell: float, origin: jax.Array, xy: jax.Array) -> jax.Array:
+    """Bilinear height of the heightfield at world point(s) xy (..., 2); clamped at the edges."""
+    g = (xy - origin) / cell
+    nx, ny = heights.shape
+    g = jnp.clip(g, 0.0, jnp.array([nx - 1.0, ny - 1.0]) - 1e-4)
+    i0 = jnp.floor(g).astype(jnp.int32)
+    f = g - i0
+    ix, iy = i0[..., 0], i0[..., 1]
+    h00 = heights[ix, iy]
+    h10 = heights[ix + 1, iy]
+    h01 = heights[ix, iy + 1]
+    h11 = heights[ix + 1, iy + 1]
+    fx, fy = f[..., 0], f[..., 1]
+    return (h00 * (1 - fx) * (1 - fy) + h10 * fx * (1 - fy)
+            + h01 * (1 - fx) * fy + h11 * fx * fy)
+
+
+def wrap_angle(a: jax.Array) -> jax.Array:
+    """Angle wrapped to [-pi, pi)."""
+    return (a + jnp.pi) % (2 * jnp.pi) - jnp.pi

@@ -1,0 +1,89 @@
+"""The reward r = goal + pos + vel + base + step + act: one pure function per term.
+
+Each term but act is w * exp(-c * e) for its error e; act is w_act * sum(a^2) with w_act < 0.
+Weights and sharpness live in `RewardWeights` (config.py), one set for every terrain.
+Rewards read the quantities in `RewardInputs`; they never write state.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from mjx_biped.config import RewardWeights
+
+
+@struct.dataclass
+class RewardInputs:
+    """What the reward terms read, computed once per control step by the env."""
+
+    heading_vel: jax.Array  # m/s, base velocity along the path direction
+    goal_speed: jax.Array  # m/s
+    joint_pos: jax.Array  # (12,) rad
+    target_pos: jax.Array  # (12,) rad, the target walk's row for this step
+    joint_vel: jax.Array  # (12,) rad/s
+    height_error: jax.Array  # m, base height above the surface minus nominal
+    roll: jax.Array  # rad, world frame
+    pitch: jax.Array  # rad, world frame
+    landed: jax.Array  # bool, a swing foot touched down this step
+    step_lengths: jax.Array  # (2,) m, last right and left step lengths
+    action: jax.Array  # (12,) policy output in [-1, 1]
+
+
+def _shaped(w: float, c: float, error: jax.Array) -> jax.Array:
+    return w * jnp.exp(-c * error)
+
+
+def goal(x: RewardInputs, w: RewardWeights) -> jax.Array:
+    """Heading velocity against the goal speed along the path."""
+    return _shaped(w.goal_w, w.goal_c, (x.heading_vel - x.goal_speed) ** 2)
+
+
+def pos(x: RewardInputs, w: RewardWeights) -> jax.Array:
+    """Joint positions against the target walk."""
+    return _shaped(w.pos_w, w.pos_c, jnp.sum((x.joint_pos - x.target_pos) ** 2))
+
+
+def vel(x: RewardInputs, w: RewardWeights) -> jax.Array:
+    """Joint velocities against zero."""
+    return _shaped(w.vel_w, w.vel_c, jnp.sum(x.joint_vel**2))
+
+
+def base(x: RewardInputs, w: RewardWeights) -> jax.Array:
+    """Base height against nominal, roll and pitch against zero."""
+    return _shaped(w.base_w, w.base_c, x.height_error**2 + x.roll**2 + x.pitch**2)
+
+
+def step(x: RewardInputs, w: RewardWeights) -> jax.Array:
+    """Equal left and right step lengths, paid at each touchdown (zero between).
+
+    Paying it only when a foot lands (when the lengths are measured) rewards stepping;
+    paying the stored error every step would reward standing still with equal lengths.
+    """
+    error = (x.step_lengths[0] - x.step_lengths[1]) ** 2
+    return jnp.where(x.landed, _shaped(w.step_w, w.step_c, error), 0.0)
+
+
+def act(x: RewardInputs, w: RewardWeights) -> jax.Array:
+    """Torque penalty: w_act * sum(a^2), w_act < 0."""
+    return w.act_w * jnp.sum(x.action**2)
+
+
+REWARD_TERMS: dict[str, Callable[[RewardInputs, RewardWeights], jax.Array]] = {
+    "goal": goal,
+    "pos": pos,
+    "vel": vel,
+    "base": base,
+    "step": step,
+    "act": act,
+}
+
+
+def compute(x: RewardInputs, w: RewardWeights) -> tuple[jax.Array, dict[str, jax.Array]]:
+    """Total reward and each term, keyed `reward/<name>` for logging."""
+    terms = {name: fn(x, w) for name, fn in REWARD_TERMS.items()}
+    total = sum(terms.values())
+    return total, {f"reward/{name}": value for name, value in terms.items()}
