@@ -72,8 +72,7 @@ def _hfield_layout(spec: mujoco.MjSpec, grid: terrain.TerrainGrid) -> np.ndarray
     hf.nrow, hf.ncol = ny, nx  # MuJoCo rows run along y, columns along x
     rx, ry = (nx - 1) * grid.cell / 2, (ny - 1) * grid.cell / 2
     hf.size = [rx, ry, span, 0.1]
-    origin = np.asarray(grid.origin, np.float64)
-    spec.geom(TERRAIN_GEOM).pos = [origin[0] + rx, origin[1] + ry, lo]
+    spec.geom(TERRAIN_GEOM).pos = [rx, ry, lo]  # the grid's heights[0, 0] is at world (0, 0)
     elevation = ((heights.T - lo) / span).astype(np.float32).ravel()
     hf.userdata = elevation  # already in [0, 1]; written again after compiling, exactly
     return elevation
@@ -107,7 +106,7 @@ class BipedEnv(Env):
         self.nominal_height = cfg.gait.hip_height + self.robot.hip_below_base
         self.tables = TerrainTables(
             heights=jnp.asarray(grid.heights, jnp.float32),
-            origin=jnp.asarray(grid.origin, jnp.float32),
+            origin=jnp.zeros(2, jnp.float32),  # the grid puts heights[0, 0] at world (0, 0)
             cell=float(grid.cell),
             levels=jnp.asarray(grid.levels, jnp.int32),
             path=jnp.asarray(grid.path, jnp.float32),
@@ -175,6 +174,14 @@ class BipedEnv(Env):
         return State(pipeline_state=data, obs=obs, reward=jnp.float32(0.0),
                      done=jnp.float32(0.0), metrics=metrics,
                      info={"env": info, "truncation": jnp.float32(0.0)})
+
+    def respawn(self, state: State) -> State:
+        """The next episode of this env: a fresh tile at its current levels.
+
+        The curriculum update on episode end plugs in here, before the respawn.
+        """
+        info = state.info["env"]
+        return self.reset_at(jax.random.fold_in(info.rng, 1), info.levels)
 
     def step(self, state: State, action: jax.Array) -> State:
         """One 120 Hz control step: torques + guide + perturbation, physics, sensing, reward."""

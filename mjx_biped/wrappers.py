@@ -1,0 +1,114 @@
+"""Batched training wrapper with our own auto-reset.
+
+Brax's and MuJoCo Playground's auto-reset wrappers restore a cached first state, so a done
+env would come back on its old terrain tile at its old curriculum level. Here a done env is
+respawned by `BipedEnv.reset_at` with its *current* levels, on a freshly drawn tile.
+
+The wrapper also keeps the per-episode metric sums that Brax PPO's training-metrics logger
+reads (`info["episode_metrics"]`, `info["episode_done"]`); the raw env supplies
+`info["truncation"]`.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+from brax.envs.base import Env, State
+
+from mjx_biped.env import BipedEnv
+
+
+def _select(done: jax.Array, fresh: Any, old: Any) -> Any:
+    """Per-env choice between two batched pytrees."""
+    def pick(a: jax.Array, b: jax.Array) -> jax.Array:
+        mask = jnp.reshape(done, done.shape + (1,) * (a.ndim - done.ndim))
+        return jnp.where(mask, a, b)
+    return jax.tree_util.tree_map(pick, fresh, old)
+
+
+class AutoResetEnv(Env):
+    """vmap over a batch of BipedEnvs, respawning done envs at their current levels."""
+
+    def __init__(self, env: BipedEnv):
+        self.env = env
+
+    @property
+    def observation_size(self) -> Any:
+        """Per-env observation shapes."""
+        return self.env.observation_size
+
+    @property
+    def action_size(self) -> int:
+        """Per-env action size."""
+        return self.env.action_size
+
+    @property
+    def backend(self) -> str:
+        """Physics backend name."""
+        return self.env.backend
+
+    @property
+    def unwrapped(self) -> BipedEnv:
+        """The raw environment."""
+        return self.env
+
+    def reset(self, rng: jax.Array) -> State:
+        """Reset a batch: `rng` is (num_envs, 2)."""
+        state = jax.vmap(self.env.reset)(rng)
+        return self._with_episode_info(state)
+
+    def reset_at(self, rng: jax.Array, levels: Any) -> State:
+        """Reset a batch at given per-env levels (used to resume a curriculum)."""
+        state = jax.vmap(self.env.reset_at)(rng, levels)
+        return self._with_episode_info(state)
+
+    def _with_episode_info(self, state: State) -> State:
+        batch = state.reward.shape
+        episode = {name: jnp.zeros(batch) for name in state.metrics}
+        episode["sum_reward"] = jnp.zeros(batch)
+        episode["length"] = jnp.zeros(batch)
+        info = {**state.info, "episode_metrics": episode, "episode_done": jnp.zeros(batch)}
+        return state.replace(info=info)
+
+    def step(self, state: State, action: jax.Array) -> State:
+        """Step the batch; envs that finished come back respawned, keeping done/reward."""
+        nstate = jax.vmap(self.env.step)(state, action)
+        done = nstate.done > 0
+
+        # Episode sums restart after an env was done on the previous step.
+        prev_done = state.info["episode_done"]
+        episode = {}
+        for name, total in state.info["episode_metrics"].items():
+            if name == "sum_reward":
+                increment = nstate.reward
+            elif name == "length":
+                increment = jnp.ones_like(nstate.reward)
+            else:
+                increment = nstate.metrics[name]
+            episode[name] = total * (1.0 - prev_done) + increment
+
+        fresh = jax.vmap(self.env.respawn)(nstate)
+        pipeline_state = _select(done, fresh.pipeline_state, nstate.pipeline_state)
+        obs = _select(done, fresh.obs, nstate.obs)
+        env_info = _select(done, fresh.info["env"], nstate.info["env"])
+        info = {**nstate.info, "env": env_info, "episode_metrics": episode,
+                "episode_done": done.astype(jnp.float32)}
+        return nstate.replace(pipeline_state=pipeline_state, obs=obs, info=info)
+
+
+def wrap_for_training(env: BipedEnv, episode_length: int | None = None, action_repeat: int = 1,
+                      randomization_fn: Callable | None = None) -> AutoResetEnv:
+    """The `wrap_env_fn` for brax.training.agents.ppo.train.
+
+    The env keeps its own time limit (config.termination.time_limit), so `episode_length`
+    from PPO only sets how long Brax's evaluator runs. Action repeat and domain randomisation
+    are not supported: the control rate is fixed at the paper's 120 Hz.
+    """
+    del episode_length
+    if action_repeat != 1:
+        raise ValueError(f"action_repeat must be 1 (control is fixed at 120 Hz), got {action_repeat}")
+    if randomization_fn is not None:
+        raise ValueError("randomization_fn is not supported by BipedEnv")
+    return AutoResetEnv(env)
