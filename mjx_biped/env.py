@@ -158,8 +158,13 @@ class BipedEnv(Env):
         gait_state = gait.initial_state()
         qpos = qpos.at[r.joint_qpos].set(self.trajectory[gait_state.index])
         data = self._data0.replace(qpos=qpos, qvel=jnp.zeros(self.mj_model.nv))
-        data = mjx.forward(self.mjx_model, data)
-        contact = sensing.sole_contacts(data, self._sole_geoms)
+        # Kinematics only: the next mjx.step recomputes everything from qpos/qvel, so a full
+        # forward (collision + constraint solve) here would be paid for nothing on every
+        # auto-reset. Spawn contacts come from the sole heights above the terrain instead.
+        data = mjx.kinematics(self.mjx_model, data)
+        sole_xyz = data.geom_xpos[r.sole_geoms]
+        contact = sensing.geometric_contacts(sole_xyz, self._ground(sole_xyz[:, :2]),
+                                             r.sole_radius)
         progress, _, _ = paths.project(self.tables.path[row, variant],
                                        self.tables.path_cum[row, variant], qpos[:2])
         info = EnvInfo(

@@ -56,6 +56,12 @@ def sole_contacts(data: mjx.Data, sole_geoms: jax.Array) -> jax.Array:
     return jnp.any(is_sole & touching[:, None], axis=0)
 
 
+def geometric_contacts(sole_xyz: jax.Array, ground: jax.Array, radius: float) -> jax.Array:
+    """(8,) bool from geometry alone: each sole sphere's bottom within CONTACT_DISTANCE of the
+    terrain height under it (used at spawn, before any collision pass has run)."""
+    return sole_xyz[:, 2] - radius - ground < CONTACT_DISTANCE
+
+
 def quat_to_rpy(q: jax.Array) -> jax.Array:
     """Roll, pitch, yaw (ZYX Euler, rad) of a wxyz unit quaternion."""
     w, x, y, z = q[0], q[1], q[2], q[3]

@@ -1,0 +1,175 @@
+"""Environment throughput: control steps per second (summed over envs) and compile time.
+
+Times our BipedEnv (raw vmapped step, and through the auto-reset training wrapper) and, in
+the same process, Brax's own MJX humanoid at the same batch sizes, and prints the ratios
+ours / humanoid per control step and per physics substep.
+
+    python benchmarks/throughput.py                      # CPU: 1, 16, 64 envs
+    python benchmarks/throughput.py --batch 1024 4096 8192 --json out.json   # GPU
+
+Each figure is the median of `--repeats` timed rollouts of `--steps` control steps inside
+one jitted lax.scan, after a warm-up call; compile time is the first call's wall time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import subprocess
+import sys
+import time
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+
+
+def _rollout_fn(step: Callable, n_steps: int, action_size: int, batch: int, random: bool):
+    """A jitted scan of `n_steps` batched steps with zero or uniform random actions."""
+
+    def body(carry, _):
+        state, key = carry
+        key, k = jax.random.split(key)
+        if random:
+            action = jax.random.uniform(k, (batch, action_size), minval=-1.0, maxval=1.0)
+        else:
+            action = jnp.zeros((batch, action_size))
+        return (step(state, action), key), ()
+
+    @jax.jit
+    def run(state, key):
+        (state, key), _ = jax.lax.scan(body, (state, key), (), length=n_steps)
+        return state
+
+    return run
+
+
+def _time(run: Callable, state: Any, repeats: int) -> tuple[float, list[float], Any]:
+    key = jax.random.PRNGKey(0)
+    t0 = time.perf_counter()
+    state = run(state, key)
+    jax.block_until_ready(state)
+    compile_s = time.perf_counter() - t0
+    times = []
+    for i in range(repeats):
+        t0 = time.perf_counter()
+        state = run(state, jax.random.PRNGKey(i + 1))
+        jax.block_until_ready(state)
+        times.append(time.perf_counter() - t0)
+    return compile_s, times, state
+
+
+def bench_ours(kind: str, batch: int, n_steps: int, repeats: int, random: bool,
+               wrapped: bool, overrides: list[str]) -> dict:
+    """Our env on `kind`, `batch` envs."""
+    from mjx_biped import config as C
+    from mjx_biped import make_env, wrappers
+
+    cfg = C.with_overrides(C.EnvConfig(), overrides)
+    env = make_env(kind, cfg)
+    if wrapped:
+        benv = wrappers.wrap_for_training(env)
+        step, reset = benv.step, benv.reset
+    else:
+        step, reset = jax.vmap(env.step), jax.vmap(env.reset)
+    state = jax.jit(reset)(jax.random.split(jax.random.PRNGKey(0), batch))
+    run = _rollout_fn(step, n_steps, env.action_size, batch, random)
+    compile_s, times, state = _time(run, state, repeats)
+    med = statistics.median(times)
+    return {
+        "env": f"biped-{kind}" + ("-autoreset" if wrapped else "-step"),
+        "batch": batch,
+        "substeps": env.cfg.sim.substeps,
+        "compile_s": compile_s,
+        "steps_per_s": batch * n_steps / med,
+        "times_s": times,
+        "ncon": int(state.pipeline_state._impl.contact.dist.shape[-1]),
+    }
+
+
+def bench_humanoid(batch: int, n_steps: int, repeats: int, random: bool) -> dict:
+    """Brax's MJX humanoid (its own pipeline and n_frames substeps)."""
+    from brax import envs
+
+    env = envs.get_environment("humanoid", backend="mjx")
+    state = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), batch))
+    run = _rollout_fn(jax.vmap(env.step), n_steps, env.action_size, batch, random)
+    compile_s, times, _ = _time(run, state, repeats)
+    med = statistics.median(times)
+    return {
+        "env": "brax-humanoid-mjx",
+        "batch": batch,
+        "substeps": int(env._n_frames),
+        "compile_s": compile_s,
+        "steps_per_s": batch * n_steps / med,
+        "times_s": times,
+    }
+
+
+def _commit() -> str:
+    try:
+        return subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], text=True).strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark and print a table (and JSON with --json)."""
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    on_gpu = jax.default_backend() != "cpu"
+    p.add_argument("--batch", type=int, nargs="+", default=[1024, 4096, 8192] if on_gpu else [1, 16, 64])
+    p.add_argument("--steps", type=int, default=100, help="control steps per timed rollout")
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--terrain", default="stairs")
+    p.add_argument("--actions", choices=["zero", "random"], default="zero",
+                   help="zero: the guide walks the robot (early training); random: U(-1, 1)")
+    p.add_argument("--no-humanoid", action="store_true", help="skip Brax's humanoid")
+    p.add_argument("--no-raw", action="store_true", help="skip the raw (no auto-reset) step")
+    p.add_argument("--json", help="write all rows as JSON here")
+    p.add_argument("overrides", nargs="*", help="EnvConfig key=value overrides, e.g. sim.substeps=2")
+    args = p.parse_args(argv)
+    random = args.actions == "random"
+
+    device = jax.devices()[0]
+    meta = {
+        "device": getattr(device, "device_kind", str(device)),
+        "backend": jax.default_backend(),
+        "date": time.strftime("%Y-%m-%d"),
+        "commit": _commit(),
+        "jax": jax.__version__,
+        "python": platform.python_version(),
+        "command": " ".join(["python"] + sys.argv),
+    }
+    print(json.dumps(meta))
+    rows = []
+    for batch in args.batch:
+        group = []
+        if not args.no_raw:
+            group.append(bench_ours(args.terrain, batch, args.steps, args.repeats, random, False,
+                                    args.overrides))
+        group.append(bench_ours(args.terrain, batch, args.steps, args.repeats, random, True,
+                                args.overrides))
+        if not args.no_humanoid:
+            group.append(bench_humanoid(batch, args.steps, args.repeats, random))
+        hum = next((r for r in group if r["env"] == "brax-humanoid-mjx"), None)
+        for r in group:
+            if hum is not None and r is not hum:
+                r["ratio_per_control_step"] = r["steps_per_s"] / hum["steps_per_s"]
+                r["ratio_per_substep"] = (r["steps_per_s"] * r["substeps"]) / (
+                    hum["steps_per_s"] * hum["substeps"])
+            print(f"{r['env']:>26} batch {batch:>6}: {r['steps_per_s']:>11,.0f} control steps/s "
+                  f"(substeps {r['substeps']}, compile {r['compile_s']:.1f} s)"
+                  + (f"  ours/humanoid: {r['ratio_per_control_step']:.2f} per control step, "
+                     f"{r['ratio_per_substep']:.2f} per substep" if "ratio_per_substep" in r else ""),
+                  flush=True)
+        rows.extend(group)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"meta": meta, "rows": rows}, f, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
