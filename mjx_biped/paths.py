@@ -36,7 +36,12 @@ def project(path: jax.Array, cum: jax.Array, xy: jax.Array) -> tuple[jax.Array, 
 
 
 def ground_height(heights: jax.Array, cell: float, origin: jax.Array, xy: jax.Array) -> jax.Array:
-    """Bilinear height of the heightfield at world point(s) xy (..., 2); clamped at the edges."""
+    """Height of the heightfield surface at world point(s) xy (..., 2); clamped at the edges.
+
+    Interpolates on MuJoCo's own triangulation of a heightfield (each cell split along the
+    diagonal from its (x0, y0) to its (x1, y1) corner), so the value is the surface the sole
+    spheres collide with and `mj_ray` hits, not a bilinear approximation of it.
+    """
     g = (xy - origin) / cell
     nx, ny = heights.shape
     g = jnp.clip(g, 0.0, jnp.array([nx - 1.0, ny - 1.0]) - 1e-4)
@@ -48,8 +53,9 @@ def ground_height(heights: jax.Array, cell: float, origin: jax.Array, xy: jax.Ar
     h01 = heights[ix, iy + 1]
     h11 = heights[ix + 1, iy + 1]
     fx, fy = f[..., 0], f[..., 1]
-    return (h00 * (1 - fx) * (1 - fy) + h10 * fx * (1 - fy)
-            + h01 * (1 - fx) * fy + h11 * fx * fy)
+    lower = h00 + fx * (h10 - h00) + fy * (h11 - h10)  # triangle (0,0) (1,0) (1,1)
+    upper = h00 + fy * (h01 - h00) + fx * (h11 - h01)  # triangle (0,0) (0,1) (1,1)
+    return jnp.where(fx >= fy, lower, upper)
 
 
 def wrap_angle(a: jax.Array) -> jax.Array:
