@@ -135,6 +135,24 @@ class TerminationConfig:
 
 
 @dataclass(frozen=True)
+class CurriculumConfig:
+    """The three-stage guided curriculum (curriculum.py); presets.py holds the ablations."""
+
+    mode: str = "per_env"  # "per_env": levels per environment; "global": one set for all
+    global_fraction: float = 0.5  # global mode: fraction of envs whose streak must be met
+    successes_to_advance: int = 3  # consecutive path ends reached that advance a level
+    stage1: bool = True  # terrain curriculum d_start -> max_difficulty (False: start at max)
+    stage2: bool = True  # guide curriculum (False: no guide forces at all)
+    stage3: bool = True  # perturbation curriculum (False: p stays at its initial magnitude)
+    max_difficulty: int = 10  # d at which stage 1 ends
+    guide_decay: float = 0.65  # f <- f * guide_decay per advance in stage 2
+    guide_threshold: float = 0.05  # below this f becomes 0 and stage 2 ends
+    continuous_decay: float = 0.0  # >0: f <- f * this every episode in stage 2, success or not
+    perturb_end: float = 1000.0  # N, p at the end of stage 3 (it starts at perturb.initial_magnitude)
+    perturb_steps: int = 10  # linear advances from the initial magnitude to perturb_end
+
+
+@dataclass(frozen=True)
 class EnvConfig:
     """Everything `make_env` needs."""
 
@@ -145,6 +163,7 @@ class EnvConfig:
     perturb: PerturbConfig = field(default_factory=PerturbConfig)
     terrain: TerrainConfig = field(default_factory=TerrainConfig)
     termination: TerminationConfig = field(default_factory=TerminationConfig)
+    curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
     goal_speed: float = 1.0  # m/s along the path (goal reward and guide target)
     spawn_height: float = 0.0  # m above the nominal pose's sole-on-ground height at respawn
 
@@ -171,9 +190,10 @@ class PPOConfig:
     clipping_epsilon: float = 0.2
     reward_scaling: float = 1.0
     max_grad_norm: float = 1.0
-    normalize_observations: bool = True
+    normalize_observations: bool = True  # running mean/std on obs["state"] (never on pixels)
     policy_hidden: tuple[int, ...] = (256, 256, 128)
     value_hidden: tuple[int, ...] = (256, 256, 128)
+    activation: str = "swish"  # a name in brax.training.networks.ACTIVATION
 
 
 @dataclass(frozen=True)
@@ -183,10 +203,13 @@ class TrainConfig:
     env: EnvConfig = field(default_factory=EnvConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     seed: int = 0
-    num_evals: int = 20  # progress reports (and checkpoints) over the run
+    num_evals: int = 20  # progress reports (and checkpoints) over the run, the first at step 0
     eval_trials: int = 128  # trials per periodic evaluation (eval.py defaults to 500)
     eval_difficulty: int = 10
     guide_always_on: bool = False  # hold the guide at full strength throughout (a test switch)
+    ablation: str = "full"  # the curriculum preset this run trains with (train.py --ablation)
+    eval_variants: int = 16  # random terrain samples in the evaluation grid (trials spread over them)
+    eval_time_limit: float = 0.0  # s per evaluation episode; 0 = from the longest evaluation path
 
 
 # --------------------------------------------------------------------------------------

@@ -1,9 +1,20 @@
-"""Curriculum levels held per environment in its state.
+"""The three-stage guided curriculum, with its levels held per environment in the state.
 
-Each env carries its own terrain difficulty d, guide level f (1 = full gains, 0 = none) and
-perturbation magnitude p (N), the stage it is in and its streak of successes. The stage
-update rule on episode end plugs in here (the curriculum issue); until then levels stay
-where the config puts them.
+Each env carries its own terrain difficulty d, guide level f (1 = full gains, 0 = none),
+perturbation magnitude p (N), the stage it is in and its streak of successes. `update` is
+the pure rule applied when that env's episode ends:
+
+- a success (the end of the path reached) extends the streak, anything else resets it;
+- `successes_to_advance` (3) consecutive successes advance one step and reset the streak:
+  stage 1 raises d by one; reaching `max_difficulty` starts stage 2, whose advances multiply
+  f by `guide_decay` (0.65) until it falls under `guide_threshold`, when f becomes 0 and
+  stage 3 starts; stage 3 raises p in `perturb_steps` linear steps to `perturb_end`, then
+  the curriculum is done;
+- a disabled stage is skipped; `continuous_decay` > 0 decays f every stage-2 episode
+  whatever the outcome (the paper's "continuous decay" ablation) instead of per advance.
+
+In the global mode (`mode="global"`) one set of levels is shared: the batch advances when a
+`global_fraction` of envs have met the streak (see `update_global`).
 """
 
 from __future__ import annotations
@@ -12,7 +23,9 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from mjx_biped.config import CurriculumStage, EnvConfig
+from mjx_biped.config import CurriculumConfig, CurriculumStage, EnvConfig
+
+MODES = ("per_env", "global")
 
 
 @struct.dataclass
@@ -26,12 +39,149 @@ class Levels:
     streak: jax.Array  # int32, consecutive successes at the current level
 
 
+def validate(cfg: EnvConfig) -> None:
+    """Raise ValueError (before any compilation) for an inconsistent curriculum config."""
+    c = cfg.curriculum
+    problems = []
+    if c.mode not in MODES:
+        problems.append(f"curriculum.mode must be one of {', '.join(MODES)}, got {c.mode!r}")
+    if not 0.0 < c.global_fraction <= 1.0:
+        problems.append(f"curriculum.global_fraction must be in (0, 1], got {c.global_fraction}")
+    if c.successes_to_advance < 1:
+        problems.append(f"curriculum.successes_to_advance must be >= 1, got {c.successes_to_advance}")
+    if not 1 <= c.max_difficulty <= 12:
+        problems.append(f"curriculum.max_difficulty must be in 1..12, got {c.max_difficulty}")
+    if not 1 <= cfg.terrain.initial_difficulty <= c.max_difficulty:
+        problems.append(f"terrain.initial_difficulty must be in 1..curriculum.max_difficulty "
+                        f"({c.max_difficulty}), got {cfg.terrain.initial_difficulty}")
+    if not 0.0 < c.guide_decay < 1.0:
+        problems.append(f"curriculum.guide_decay must be in (0, 1), got {c.guide_decay}")
+    if not 0.0 <= c.guide_threshold < 1.0:
+        problems.append(f"curriculum.guide_threshold must be in [0, 1), got {c.guide_threshold}")
+    if not (c.continuous_decay == 0.0 or 0.0 < c.continuous_decay < 1.0):
+        problems.append(f"curriculum.continuous_decay must be 0 (off) or in (0, 1), "
+                        f"got {c.continuous_decay}")
+    if not 0.0 <= cfg.guide.initial_level <= 1.0:
+        problems.append(f"guide.initial_level must be in [0, 1], got {cfg.guide.initial_level}")
+    p0 = cfg.perturb.initial_magnitude
+    if p0 < 0 or c.perturb_end < 0:
+        problems.append(f"perturbation magnitudes must be >= 0, got perturb.initial_magnitude={p0}"
+                        f" and curriculum.perturb_end={c.perturb_end}")
+    elif c.stage3 and c.perturb_end < p0:
+        problems.append(f"curriculum.perturb_end ({c.perturb_end}) must be >= "
+                        f"perturb.initial_magnitude ({p0})")
+    if c.perturb_steps < 1:
+        problems.append(f"curriculum.perturb_steps must be >= 1, got {c.perturb_steps}")
+    if problems:
+        raise ValueError("; ".join(problems))
+
+
+def _first_stage(c: CurriculumConfig) -> CurriculumStage:
+    if c.stage1:
+        return CurriculumStage.TERRAIN
+    if c.stage2:
+        return CurriculumStage.GUIDE
+    if c.stage3:
+        return CurriculumStage.PERTURB
+    return CurriculumStage.DONE
+
+
 def initial_levels(cfg: EnvConfig) -> Levels:
-    """The levels a fresh env starts at."""
+    """The levels a fresh env starts at (disabled stages start at their end values)."""
+    c = cfg.curriculum
     return Levels(
-        difficulty=jnp.int32(cfg.terrain.initial_difficulty),
-        guide=jnp.float32(cfg.guide.initial_level),
+        difficulty=jnp.int32(cfg.terrain.initial_difficulty if c.stage1 else c.max_difficulty),
+        guide=jnp.float32(cfg.guide.initial_level if c.stage2 else 0.0),
         perturb=jnp.float32(cfg.perturb.initial_magnitude),
-        stage=jnp.int32(CurriculumStage.TERRAIN),
+        stage=jnp.int32(_first_stage(c)),
         streak=jnp.int32(0),
     )
+
+
+def _after_terrain(c: CurriculumConfig) -> int:
+    return int(CurriculumStage.GUIDE if c.stage2 else
+               (CurriculumStage.PERTURB if c.stage3 else CurriculumStage.DONE))
+
+
+def _after_guide(c: CurriculumConfig) -> int:
+    return int(CurriculumStage.PERTURB if c.stage3 else CurriculumStage.DONE)
+
+
+def advance(cfg: EnvConfig, levels: Levels) -> Levels:
+    """One step up the curriculum from `levels` (the streak is left to the caller)."""
+    c = cfg.curriculum
+    stage = levels.stage
+    # Stage 1: one difficulty level; reaching the top starts the next enabled stage.
+    d_next = jnp.minimum(levels.difficulty + 1, c.max_difficulty)
+    s_terrain = jnp.where(d_next >= c.max_difficulty, _after_terrain(c), int(CurriculumStage.TERRAIN))
+    # Stage 2: decay the guide (per advance unless the decay is continuous).
+    f_next = levels.guide * (1.0 if c.continuous_decay > 0 else c.guide_decay)
+    f_done = f_next < c.guide_threshold
+    f_next = jnp.where(f_done, 0.0, f_next)
+    s_guide = jnp.where(f_done, _after_guide(c), int(CurriculumStage.GUIDE))
+    # Stage 3: linear steps of p.
+    p0 = cfg.perturb.initial_magnitude
+    p_step = (c.perturb_end - p0) / c.perturb_steps
+    p_next = jnp.minimum(levels.perturb + p_step, c.perturb_end)
+    s_perturb = jnp.where(p_next >= c.perturb_end - 1e-6 * max(1.0, c.perturb_end),
+                          int(CurriculumStage.DONE), int(CurriculumStage.PERTURB))
+
+    is_t = stage == CurriculumStage.TERRAIN
+    is_g = stage == CurriculumStage.GUIDE
+    is_p = stage == CurriculumStage.PERTURB
+    return levels.replace(
+        difficulty=jnp.where(is_t, d_next, levels.difficulty).astype(jnp.int32),
+        guide=jnp.where(is_g, f_next, levels.guide).astype(jnp.float32),
+        perturb=jnp.where(is_p, p_next, levels.perturb).astype(jnp.float32),
+        stage=jnp.where(is_t, s_terrain, jnp.where(is_g, s_guide, jnp.where(is_p, s_perturb, stage))
+                        ).astype(jnp.int32),
+    )
+
+
+def _continuous(cfg: EnvConfig, levels: Levels, episodes: jax.Array | float = 1.0) -> Levels:
+    """The per-episode decay of the continuous-decay ablation (stage 2 only).
+
+    `episodes`: how many episodes' worth of decay to apply (fractional in the global mode).
+    """
+    c = cfg.curriculum
+    if c.continuous_decay <= 0:
+        return levels
+    in_guide = levels.stage == CurriculumStage.GUIDE
+    f = levels.guide * c.continuous_decay ** episodes
+    done = in_guide & (f < c.guide_threshold)
+    return levels.replace(
+        guide=jnp.where(in_guide, jnp.where(done, 0.0, f), levels.guide).astype(jnp.float32),
+        stage=jnp.where(done, _after_guide(c), levels.stage).astype(jnp.int32),
+    )
+
+
+def update(cfg: EnvConfig, levels: Levels, success: jax.Array) -> Levels:
+    """The rule applied at the end of one env's episode (per-env mode)."""
+    streak = jnp.where(success, levels.streak + 1, 0)
+    met = streak >= cfg.curriculum.successes_to_advance
+    advanced = advance(cfg, levels)
+    new = jax.tree_util.tree_map(lambda a, b: jnp.where(met, a, b), advanced, levels)
+    new = new.replace(streak=jnp.where(met, 0, streak).astype(jnp.int32))
+    return _continuous(cfg, new)
+
+
+def update_global(cfg: EnvConfig, levels: Levels, ended: jax.Array, success: jax.Array
+                  ) -> Levels:
+    """Global mode on a batch: streaks are per env, the levels one for all.
+
+    `levels` is batched (every env holds the same d, f, p, stage); `ended`, `success`: (N,)
+    bool for envs whose episode ended now. When a `global_fraction` of the batch has met the
+    streak, everyone advances together and all streaks restart.
+    """
+    c = cfg.curriculum
+    streak = jnp.where(ended, jnp.where(success, levels.streak + 1, 0), levels.streak)
+    met = jnp.mean((streak >= c.successes_to_advance).astype(jnp.float32)) >= c.global_fraction
+    shared = jax.tree_util.tree_map(lambda x: x[0], levels)
+    advanced = advance(cfg, shared)
+    new_shared = jax.tree_util.tree_map(lambda a, b: jnp.where(met, a, b), advanced, shared)
+    n = streak.shape[0]
+    # Continuous decay: each env decays f once per its own episode on average, so the shared
+    # f decays by the fraction of the batch whose episode ended now.
+    new_shared = _continuous(cfg, new_shared, jnp.sum(ended) / n)
+    out = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + x.shape), new_shared)
+    return out.replace(streak=jnp.where(met, 0, streak).astype(jnp.int32))

@@ -34,6 +34,7 @@ class EnvInfo:
 
     rng: jax.Array
     levels: curriculum.Levels
+    row: jax.Array  # int32, row of the terrain grid (its difficulty) this episode runs on
     variant: jax.Array  # int32, column of the terrain grid this episode runs on
     gait: gait.GaitState
     perturb: guide.PerturbState
@@ -168,7 +169,8 @@ class BipedEnv(Env):
         progress, _, _ = paths.project(self.tables.path[row, variant],
                                        self.tables.path_cum[row, variant], qpos[:2])
         info = EnvInfo(
-            rng=rng, levels=levels, variant=variant.astype(jnp.int32), gait=gait_state,
+            rng=rng, levels=levels, row=row.astype(jnp.int32), variant=variant.astype(jnp.int32),
+            gait=gait_state,
             perturb=guide.no_perturbation(), contact=contact, steps=jnp.int32(0),
             progress=progress, max_progress=progress,
             path_length=self.tables.path_length[row, variant],
@@ -181,12 +183,16 @@ class BipedEnv(Env):
                      info={"env": info, "truncation": jnp.float32(0.0)})
 
     def respawn(self, state: State) -> State:
-        """The next episode of this env: a fresh tile at its current levels.
+        """The next episode of this env after `state` ended: a fresh tile at its new levels.
 
-        The curriculum update on episode end plugs in here, before the respawn.
+        In the per-env curriculum mode the levels first take the episode's outcome
+        (`curriculum.update`); in the global mode the wrapper has already updated them.
         """
         info = state.info["env"]
-        return self.reset_at(jax.random.fold_in(info.rng, 1), info.levels)
+        levels = info.levels
+        if self.cfg.curriculum.mode == "per_env":
+            levels = curriculum.update(self.cfg, levels, state.metrics["success"] > 0)
+        return self.reset_at(jax.random.fold_in(info.rng, 1), levels)
 
     def step(self, state: State, action: jax.Array) -> State:
         """One 120 Hz control step: torques + guide + perturbation, physics, sensing, reward."""
@@ -197,9 +203,9 @@ class BipedEnv(Env):
         cfg, r, info = self.cfg, self.robot, state.info["env"]
         data: mjx.Data = state.pipeline_state
         rng, k_perturb = jax.random.split(info.rng)
-        row = self._row(info.levels.difficulty)
-        path = self.tables.path[row, info.variant]
-        cum = self.tables.path_cum[row, info.variant]
+        # The tile is fixed for the episode, even if a global curriculum moves the levels.
+        path = self.tables.path[info.row, info.variant]
+        cum = self.tables.path_cum[info.row, info.variant]
 
         action = jnp.clip(action, -1.0, 1.0)
         q, qd = data.qpos[r.joint_qpos], data.qvel[r.joint_qvel]
@@ -342,6 +348,7 @@ def make_env(terrain_kind: str = "flat", config: EnvConfig | None = None, **terr
         raise ValueError(f"unknown terrain {terrain_kind!r}; valid: {', '.join(terrain.TERRAINS)}")
     tcfg = dataclasses.replace(cfg.terrain, kind=terrain_kind, **terrain_overrides)
     cfg = dataclasses.replace(cfg, terrain=tcfg)
+    curriculum.validate(cfg)
     grid = terrain.build_grid(tcfg.kind, tcfg.n_levels, tcfg.n_variants, tcfg.seed,
                               layout=tcfg.layout, levels=tcfg.levels or None)
     return BipedEnv(cfg, grid)

@@ -17,7 +17,10 @@ import jax
 import jax.numpy as jnp
 from brax.envs.base import Env, State
 
+from mjx_biped import curriculum
 from mjx_biped.env import BipedEnv
+
+LEVELS_CLOCK = "levels_clock"  # info key: batch steps since reset, for the levels report
 
 
 def _select(done: jax.Array, fresh: Any, old: Any) -> Any:
@@ -29,10 +32,21 @@ def _select(done: jax.Array, fresh: Any, old: Any) -> Any:
 
 
 class AutoResetEnv(Env):
-    """vmap over a batch of BipedEnvs, respawning done envs at their current levels."""
+    """vmap over a batch of BipedEnvs, respawning done envs at their current levels.
 
-    def __init__(self, env: BipedEnv):
+    `initial_levels` (batched `curriculum.Levels`, e.g. restored from a checkpoint) replaces
+    the config's starting levels on `reset`. `on_levels(levels)` is called on the host with
+    the batch's levels every `report_every` steps (for logging and checkpointing: Brax PPO
+    never hands the env state back to its caller).
+    """
+
+    def __init__(self, env: BipedEnv, initial_levels: curriculum.Levels | None = None,
+                 on_levels: Callable[[curriculum.Levels], None] | None = None,
+                 report_every: int = 0):
         self.env = env
+        self.initial_levels = initial_levels
+        self.on_levels = on_levels
+        self.report_every = report_every
 
     @property
     def observation_size(self) -> Any:
@@ -56,6 +70,12 @@ class AutoResetEnv(Env):
 
     def reset(self, rng: jax.Array) -> State:
         """Reset a batch: `rng` is (num_envs, 2)."""
+        if self.initial_levels is not None:
+            n = rng.shape[0]
+            have = self.initial_levels.difficulty.shape[0]
+            if have != n:
+                raise ValueError(f"restored curriculum levels are for {have} envs, the batch has {n}")
+            return self.reset_at(rng, jax.tree_util.tree_map(jnp.asarray, self.initial_levels))
         state = jax.vmap(self.env.reset)(rng)
         return self._with_episode_info(state)
 
@@ -69,7 +89,8 @@ class AutoResetEnv(Env):
         episode = {name: jnp.zeros(batch) for name in state.metrics}
         episode["sum_reward"] = jnp.zeros(batch)
         episode["length"] = jnp.zeros(batch)
-        info = {**state.info, "episode_metrics": episode, "episode_done": jnp.zeros(batch)}
+        info = {**state.info, "episode_metrics": episode, "episode_done": jnp.zeros(batch),
+                LEVELS_CLOCK: jnp.zeros(batch, jnp.int32)}
         return state.replace(info=info)
 
     def step(self, state: State, action: jax.Array) -> State:
@@ -89,19 +110,32 @@ class AutoResetEnv(Env):
                 increment = nstate.metrics[name]
             episode[name] = total * (1.0 - prev_done) + increment
 
+        if self.env.cfg.curriculum.mode == "global":
+            # One set of levels for all: every env takes the shared update now (its tile
+            # stays until its own episode ends); respawn then uses them as they are.
+            levels = curriculum.update_global(self.env.cfg, nstate.info["env"].levels, done,
+                                              nstate.metrics["success"] > 0)
+            nstate = nstate.replace(info={**nstate.info,
+                                          "env": nstate.info["env"].replace(levels=levels)})
         fresh = jax.vmap(self.env.respawn)(nstate)
         pipeline_state = _select(done, fresh.pipeline_state, nstate.pipeline_state)
         obs = _select(done, fresh.obs, nstate.obs)
-        env_info = _select(done, fresh.info["env"], nstate.info["env"])
+        env_info = _select(done, fresh.info["env"].replace(levels=jax.tree_util.tree_map(lambda x: x[0:1].repeat(x.shape[0], 0), fresh.info["env"].levels)), nstate.info["env"])
+        clock = state.info[LEVELS_CLOCK] + 1
         info = {**nstate.info, "env": env_info, "episode_metrics": episode,
-                "episode_done": done.astype(jnp.float32)}
+                "episode_done": done.astype(jnp.float32), LEVELS_CLOCK: clock}
+        if self.on_levels is not None and self.report_every > 0:
+            jax.lax.cond(clock[0] % self.report_every == 0,
+                         lambda lv: jax.debug.callback(self.on_levels, lv),
+                         lambda lv: None, env_info.levels)
         return nstate.replace(pipeline_state=pipeline_state, obs=obs, info=info)
 
 
 def wrap_for_training(env: BipedEnv, episode_length: int | None = None, action_repeat: int = 1,
-                      randomization_fn: Callable | None = None) -> AutoResetEnv:
+                      randomization_fn: Callable | None = None, **kwargs: Any) -> AutoResetEnv:
     """The `wrap_env_fn` for brax.training.agents.ppo.train.
 
+    Extra keyword arguments go to AutoResetEnv (bind them with functools.partial).
     The env keeps its own time limit (config.termination.time_limit), so `episode_length`
     from PPO only sets how long Brax's evaluator runs. Action repeat and domain randomisation
     are not supported: the control rate is fixed at the paper's 120 Hz.
@@ -111,4 +145,4 @@ def wrap_for_training(env: BipedEnv, episode_length: int | None = None, action_r
         raise ValueError(f"action_repeat must be 1 (control is fixed at 120 Hz), got {action_repeat}")
     if randomization_fn is not None:
         raise ValueError("randomization_fn is not supported by BipedEnv")
-    return AutoResetEnv(env)
+    return AutoResetEnv(env, **kwargs)

@@ -1,0 +1,159 @@
+"""The curriculum update rule as a table of cases, the global mode, presets and validation."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_biped import curriculum, presets
+from mjx_biped.config import CurriculumStage as S
+from mjx_biped.config import EnvConfig
+
+CFG = EnvConfig()
+T, G, P, D = int(S.TERRAIN), int(S.GUIDE), int(S.PERTURB), int(S.DONE)
+
+
+def lv(d=1, f=1.0, p=50.0, stage=T, streak=0) -> curriculum.Levels:
+    return curriculum.Levels(difficulty=jnp.int32(d), guide=jnp.float32(f),
+                             perturb=jnp.float32(p), stage=jnp.int32(stage),
+                             streak=jnp.int32(streak))
+
+
+def as_tuple(x: curriculum.Levels) -> tuple:
+    return (int(x.difficulty), round(float(x.guide), 6), round(float(x.perturb), 3),
+            int(x.stage), int(x.streak))
+
+
+update = jax.jit(lambda levels, success: curriculum.update(CFG, levels, success))
+
+# (levels before, success, levels after) as (d, f, p, stage, streak)
+CASES = [
+    ((1, 1.0, 50.0, T, 0), True, (1, 1.0, 50.0, T, 1)),  # streak grows
+    ((1, 1.0, 50.0, T, 1), True, (1, 1.0, 50.0, T, 2)),
+    ((1, 1.0, 50.0, T, 2), True, (2, 1.0, 50.0, T, 0)),  # third success: d up, streak reset
+    ((1, 1.0, 50.0, T, 2), False, (1, 1.0, 50.0, T, 0)),  # a failure resets the streak
+    ((9, 1.0, 50.0, T, 2), True, (10, 1.0, 50.0, G, 0)),  # d10 reached: stage 2 begins
+    ((10, 1.0, 50.0, G, 2), True, (10, 0.65, 50.0, G, 0)),  # guide x0.65
+    ((10, 0.65, 50.0, G, 2), True, (10, 0.4225, 50.0, G, 0)),
+    ((10, 0.06, 50.0, G, 2), True, (10, 0.0, 50.0, P, 0)),  # 0.039 < 0.05: zero, stage 3
+    ((10, 0.0, 50.0, P, 2), True, (10, 0.0, 145.0, P, 0)),  # p up by (1000 - 50) / 10
+    ((10, 0.0, 905.0, P, 2), True, (10, 0.0, 1000.0, D, 0)),  # last step: done
+    ((10, 0.0, 1000.0, D, 2), True, (10, 0.0, 1000.0, D, 0)),  # done stays done
+    ((10, 0.0, 1000.0, D, 0), False, (10, 0.0, 1000.0, D, 0)),
+]
+
+
+@pytest.mark.parametrize("before,success,after", CASES)
+def test_update_table(before, success, after):
+    got = as_tuple(update(lv(*before), jnp.bool_(success)))
+    assert got == pytest.approx(after, abs=1e-4)
+
+
+def test_scripted_success_climbs_all_stages_in_order():
+    levels, stages = lv(), []
+    for _ in range(200):
+        levels = update(levels, jnp.bool_(True))
+        stages.append(int(levels.stage))
+    # Stages appear in order 1 -> 2 -> 3 -> done, never going back.
+    assert stages == sorted(stages)
+    assert set(stages) == {T, G, P, D}
+    # 9 d-advances + 7 guide decays (0.65^7 = 0.049 < 0.05) + 10 p steps, 3 successes each.
+    assert stages.index(G) == 9 * 3 - 1
+    assert stages.index(P) == (9 + 7) * 3 - 1
+    assert stages.index(D) == (9 + 7 + 10) * 3 - 1
+    assert as_tuple(levels)[:4] == (10, 0.0, 1000.0, D)
+
+
+def test_continuous_decay_ignores_outcome():
+    cfg = presets.apply("continuous-decay", CFG)
+    out = curriculum.update(cfg, lv(10, 1.0, 50.0, G, 0), jnp.bool_(False))
+    assert float(out.guide) == pytest.approx(0.995)
+    # success streaks do not decay it further
+    out = curriculum.update(cfg, lv(10, 1.0, 50.0, G, 2), jnp.bool_(True))
+    assert float(out.guide) == pytest.approx(0.995)
+    # stage 1 is untouched by the decay
+    out = curriculum.update(cfg, lv(3, 1.0, 50.0, T, 0), jnp.bool_(False))
+    assert float(out.guide) == 1.0
+    # 0.995^n falls under 0.05 after 598 episodes: then zero and the stage ends
+    levels = lv(10, 1.0, 50.0, G, 0)
+    step = jax.jit(lambda x: curriculum.update(cfg, x, jnp.bool_(False)))
+    for _ in range(597):
+        levels = step(levels)
+    assert int(levels.stage) == G and float(levels.guide) > 0.05
+    levels = step(levels)
+    assert float(levels.guide) == 0.0 and int(levels.stage) == D  # stage 3 off in this preset
+
+
+def test_global_mode_fraction():
+    cfg = dataclasses.replace(CFG, curriculum=dataclasses.replace(
+        CFG.curriculum, mode="global", global_fraction=0.5))
+    n = 4
+    batch = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,)), lv(2, 1.0, 50.0, T, 0))
+    batch = batch.replace(streak=jnp.array([2, 2, 0, 0], jnp.int32))
+    ended = jnp.array([True, False, False, False])
+    success = jnp.array([True, False, False, False])
+    out = curriculum.update_global(cfg, batch, ended, success)
+    # one env of four met the streak: 25% < 50%, no advance; its streak is kept at 3
+    assert np.all(np.asarray(out.difficulty) == 2)
+    assert np.asarray(out.streak).tolist() == [3, 2, 0, 0]
+    ended = jnp.array([False, True, False, False])
+    out = curriculum.update_global(cfg, out, ended, ended)
+    # now two of four (50%) met it: everyone advances together, streaks restart
+    assert np.all(np.asarray(out.difficulty) == 3)
+    assert np.all(np.asarray(out.streak) == 0)
+
+
+def test_initial_levels_follow_presets():
+    assert as_tuple(curriculum.initial_levels(CFG)) == (1, 1.0, 50.0, T, 0)
+    assert as_tuple(curriculum.initial_levels(presets.apply("no-stage-1", CFG))) == (
+        10, 1.0, 50.0, G, 0)
+    assert as_tuple(curriculum.initial_levels(presets.apply("no-stage-2", CFG))) == (
+        1, 0.0, 50.0, T, 0)
+    assert as_tuple(curriculum.initial_levels(presets.apply("no-curriculum", CFG))) == (
+        10, 0.0, 50.0, D, 0)
+    assert as_tuple(curriculum.initial_levels(presets.apply("perturb-large", CFG))) == (
+        1, 1.0, 1000.0, T, 0)
+    # no stage 2: reaching d10 goes straight to done when stage 3 is off too
+    out = curriculum.update(presets.apply("no-stage-2", CFG), lv(9, 0.0, 50.0, T, 2),
+                            jnp.bool_(True))
+    assert as_tuple(out) == (10, 0.0, 50.0, D, 0)
+
+
+def test_each_preset_produces_its_config():
+    c = {name: presets.apply(name, CFG) for name in presets.ABLATIONS}
+    assert c["full"] == CFG
+    assert not c["stages-1-2"].curriculum.stage3 and c["stages-1-2"].curriculum.stage2
+    assert not c["no-stage-1"].curriculum.stage1 and c["no-stage-1"].curriculum.stage2
+    assert c["no-stage-2"].curriculum.stage1 and not c["no-stage-2"].curriculum.stage2
+    assert not c["no-curriculum"].curriculum.stage1 and not c["no-curriculum"].curriculum.stage2
+    assert c["continuous-decay"].curriculum.continuous_decay == 0.995
+    assert not c["guide-base-only"].guide.on_joints and c["guide-base-only"].guide.on_base
+    assert not c["no-link"].gait.link
+    assert c["perturb-large"].perturb.initial_magnitude == 1000.0
+    for name in presets.ABLATIONS:
+        curriculum.validate(c[name])  # every preset is a consistent config
+
+
+def test_unknown_preset_and_inconsistent_configs_raise():
+    with pytest.raises(ValueError, match="valid: full, stages-1-2"):
+        presets.apply("stage-4", CFG)
+    bad = [
+        ("mode", "sometimes", "curriculum.mode must be one of per_env, global"),
+        ("guide_threshold", 1.5, "guide_threshold must be in"),
+        ("guide_decay", 1.2, "guide_decay must be in"),
+        ("perturb_end", -5.0, "magnitudes must be >= 0"),
+        ("successes_to_advance", 0, "successes_to_advance must be >= 1"),
+        ("max_difficulty", 13, "max_difficulty must be in 1..12"),
+    ]
+    for field, value, message in bad:
+        cfg = dataclasses.replace(CFG, curriculum=dataclasses.replace(CFG.curriculum,
+                                                                      **{field: value}))
+        with pytest.raises(ValueError, match=message):
+            curriculum.validate(cfg)
+    cfg = dataclasses.replace(CFG, perturb=dataclasses.replace(CFG.perturb, initial_magnitude=-1.0))
+    with pytest.raises(ValueError, match="magnitudes must be >= 0"):
+        curriculum.validate(cfg)
