@@ -62,12 +62,12 @@ def _time(run: Callable, state: Any, repeats: int) -> tuple[float, list[float], 
 
 
 def bench_ours(kind: str, batch: int, n_steps: int, repeats: int, random: bool,
-               wrapped: bool, overrides: list[str]) -> dict:
-    """Our env on `kind`, `batch` envs."""
+               wrapped: bool, overrides: list[str], depth: bool) -> dict:
+    """Our env on `kind`, `batch` envs, with or without the 20 Hz depth camera."""
     from mjx_biped import config as C
     from mjx_biped import make_env, wrappers
 
-    cfg = C.with_overrides(C.EnvConfig(), overrides)
+    cfg = C.with_overrides(C.EnvConfig(), overrides + [f"depth.enabled={depth}"])
     env = make_env(kind, cfg)
     if wrapped:
         benv = wrappers.wrap_for_training(env)
@@ -79,7 +79,8 @@ def bench_ours(kind: str, batch: int, n_steps: int, repeats: int, random: bool,
     compile_s, times, state = _time(run, state, repeats)
     med = statistics.median(times)
     return {
-        "env": f"biped-{kind}" + ("-autoreset" if wrapped else "-step"),
+        "env": f"biped-{kind}" + ("-autoreset" if wrapped else "-step")
+               + ("+depth" if depth else ""),
         "batch": batch,
         "substeps": env.cfg.sim.substeps,
         "compile_s": compile_s,
@@ -120,13 +121,15 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     on_gpu = jax.default_backend() != "cpu"
     p.add_argument("--batch", type=int, nargs="+", default=[1024, 4096, 8192] if on_gpu else [1, 16, 64])
-    p.add_argument("--steps", type=int, default=100, help="control steps per timed rollout")
+    p.add_argument("--steps", type=int, default=120, help="control steps per timed rollout "
+                   "(a multiple of 6 keeps the 20 Hz depth share exact)")
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--terrain", default="stairs")
     p.add_argument("--actions", choices=["zero", "random"], default="zero",
                    help="zero: the guide walks the robot (early training); random: U(-1, 1)")
     p.add_argument("--no-humanoid", action="store_true", help="skip Brax's humanoid")
     p.add_argument("--no-raw", action="store_true", help="skip the raw (no auto-reset) step")
+    p.add_argument("--no-depth", action="store_true", help="skip the run with the depth camera")
     p.add_argument("--json", help="write all rows as JSON here")
     p.add_argument("overrides", nargs="*", help="EnvConfig key=value overrides, e.g. sim.substeps=2")
     args = p.parse_args(argv)
@@ -146,11 +149,16 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for batch in args.batch:
         group = []
+        # Raw vmapped step (no auto-reset) and the training wrapper, physics only; then the
+        # wrapper with the depth camera on its 20 Hz batch clock (what training runs).
         if not args.no_raw:
             group.append(bench_ours(args.terrain, batch, args.steps, args.repeats, random, False,
-                                    args.overrides))
+                                    args.overrides, depth=False))
         group.append(bench_ours(args.terrain, batch, args.steps, args.repeats, random, True,
-                                args.overrides))
+                                args.overrides, depth=False))
+        if not args.no_depth:
+            group.append(bench_ours(args.terrain, batch, args.steps, args.repeats, random, True,
+                                    args.overrides, depth=True))
         if not args.no_humanoid:
             group.append(bench_humanoid(batch, args.steps, args.repeats, random))
         hum = next((r for r in group if r["env"] == "brax-humanoid-mjx"), None)

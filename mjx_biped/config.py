@@ -135,6 +135,36 @@ class TerminationConfig:
 
 
 @dataclass(frozen=True)
+class DepthConfig:
+    """The 48x48 depth sensor on the base (sensing.py): a gimballed pinhole camera.
+
+    It follows the base in translation and yaw, with roll and pitch held fixed. The defaults
+    put it 0.2 m ahead of and 0.1 m above the base origin (about 1.0 m above the ground),
+    pitched 65 deg down with a 100 deg vertical field of view: the bottom rows see behind
+    the rear foot (both feet in view), the top rows reach the 2 m range about 1.9 m ahead,
+    more than two 0.5 m steps (docs/depth.png shows it).
+    """
+
+    enabled: bool = True
+    width: int = 48  # pixels
+    height: int = 48  # pixels
+    hfov_deg: float = 60.0  # horizontal field of view
+    vfov_deg: float = 100.0  # vertical field of view
+    pitch_deg: float = 65.0  # optical axis below the horizontal
+    offset: tuple[float, float, float] = (0.2, 0.0, 0.1)  # m from the base origin, heading frame
+    near: float = 0.25  # m, depth 0 (closer reads 0)
+    far: float = 2.0  # m, depth 1 (farther or no hit reads 1)
+    rate_hz: float = 20.0  # image updates per second (held in between)
+    march_samples: int = 80  # heightfield samples along each ray, near to far
+    respawn_budget: int = 64  # images rendered per step for envs that respawn (wrapper)
+
+    @property
+    def pixels(self) -> int:
+        """Rays per image."""
+        return self.width * self.height
+
+
+@dataclass(frozen=True)
 class CurriculumConfig:
     """The three-stage guided curriculum (curriculum.py); presets.py holds the ablations."""
 
@@ -164,6 +194,7 @@ class EnvConfig:
     terrain: TerrainConfig = field(default_factory=TerrainConfig)
     termination: TerminationConfig = field(default_factory=TerminationConfig)
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
+    depth: DepthConfig = field(default_factory=DepthConfig)
     goal_speed: float = 1.0  # m/s along the path (goal reward and guide target)
     spawn_height: float = 0.0  # m above the nominal pose's sole-on-ground height at respawn
 

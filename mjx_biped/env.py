@@ -26,6 +26,7 @@ from mjx_biped.config import EnvConfig
 from mjx_biped.robot import TERRAIN_GEOM, TERRAIN_HFIELD, Robot, model_dir, resolve
 
 OBS_STATE = "state"
+OBS_DEPTH = "pixels/depth"  # Brax's vision PPO keeps "pixels/" keys out of normalisation
 
 
 @struct.dataclass
@@ -43,6 +44,7 @@ class EnvInfo:
     progress: jax.Array  # m along the path (projection of the base)
     max_progress: jax.Array  # m, furthest progress this episode
     path_length: jax.Array  # m
+    depth: jax.Array  # (H, W, 1) last depth image, held between 20 Hz updates ((0,0,1) if off)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -118,6 +120,8 @@ class BipedEnv(Env):
         self._data0 = mjx.make_data(self.mjx_model)
         self._sole_geoms = jnp.asarray(self.robot.sole_geoms)
         self._min_swing_steps = max(1, int(round(0.2 * cfg.gait.step_time * cfg.sim.control_hz)))
+        self._camera_dirs = jnp.asarray(sensing.camera_directions(cfg.depth))
+        self.depth_every = int(round(cfg.sim.control_hz / cfg.depth.rate_hz))
 
     # ---- Brax Env interface -----------------------------------------------------------
     @property
@@ -140,8 +144,12 @@ class BipedEnv(Env):
         """A fresh episode at the config's initial levels."""
         return self.reset_at(rng, curriculum.initial_levels(self.cfg))
 
-    def reset_at(self, rng: jax.Array, levels: curriculum.Levels) -> State:
-        """A fresh episode on a random tile of `levels.difficulty`, at the path start."""
+    def reset_at(self, rng: jax.Array, levels: curriculum.Levels, render: bool = True) -> State:
+        """A fresh episode on a random tile of `levels.difficulty`, at the path start.
+
+        `render=False` leaves the depth image blank (the training wrapper renders the
+        respawned envs itself, so that it does not pay for an image per env per step).
+        """
         rng, k_variant = jax.random.split(rng)
         n_variants = self.tables.path.shape[1]
         variant = jax.random.randint(k_variant, (), 0, n_variants)
@@ -174,7 +182,10 @@ class BipedEnv(Env):
             perturb=guide.no_perturbation(), contact=contact, steps=jnp.int32(0),
             progress=progress, max_progress=progress,
             path_length=self.tables.path_length[row, variant],
+            depth=self._blank_depth(),
         )
+        if render:
+            info = info.replace(depth=self.render(data))
         height = qpos[2] - ground
         obs = self._observe(data, info, contact, height)
         metrics = {name: jnp.float32(0.0) for name in self.metric_names()}
@@ -182,7 +193,7 @@ class BipedEnv(Env):
                      done=jnp.float32(0.0), metrics=metrics,
                      info={"env": info, "truncation": jnp.float32(0.0)})
 
-    def respawn(self, state: State) -> State:
+    def respawn(self, state: State, render: bool = True) -> State:
         """The next episode of this env after `state` ended: a fresh tile at its new levels.
 
         In the per-env curriculum mode the levels first take the episode's outcome
@@ -192,10 +203,16 @@ class BipedEnv(Env):
         levels = info.levels
         if self.cfg.curriculum.mode == "per_env":
             levels = curriculum.update(self.cfg, levels, state.metrics["success"] > 0)
-        return self.reset_at(jax.random.fold_in(info.rng, 1), levels)
+        return self.reset_at(jax.random.fold_in(info.rng, 1), levels, render=render)
 
-    def step(self, state: State, action: jax.Array) -> State:
-        """One 120 Hz control step: torques + guide + perturbation, physics, sensing, reward."""
+    def step(self, state: State, action: jax.Array, render: bool | None = None) -> State:
+        """One 120 Hz control step: torques + guide + perturbation, physics, sensing, reward.
+
+        The depth image is recomputed every `depth_every`-th step of the episode (20 Hz) and
+        held in between. Under `jax.vmap` both branches of that schedule run, so the training
+        wrapper passes `render=False` and renders on its own batch-wide clock instead
+        (`render=True` forces an image now).
+        """
         if action.shape != (self.action_size,):
             raise ValueError(
                 f"action must have shape ({self.action_size},) for one env, got "
@@ -227,7 +244,42 @@ class BipedEnv(Env):
         )
         data = jax.lax.fori_loop(0, cfg.sim.substeps,
                                  lambda _, d: mjx.step(self.mjx_model, d), data)
-        return self._after_physics(state, data, info, action, rng, perturb, path, cum)
+        out = self._after_physics(state, data, info, action, rng, perturb, path, cum)
+        if not self.cfg.depth.enabled or render is False:
+            return out
+        if render is None:
+            due = out.info["env"].steps % self.depth_every == 0
+            image = jax.lax.cond(due, self.render, lambda d: out.info["env"].depth,
+                                 out.pipeline_state)
+        else:
+            image = self.render(out.pipeline_state)
+        return self.with_depth(out, image)
+
+    # ---- depth ---------------------------------------------------------------------------
+    def render(self, data: mjx.Data) -> jax.Array:
+        """The (H, W, 1) depth image of one env's physics state (blank if depth is off)."""
+        if not self.cfg.depth.enabled:
+            return self._blank_depth()
+        return sensing.depth_image(self.cfg.depth, self.mjx_model, data, self._camera_dirs,
+                                   self.tables.heights, self.tables.cell, self.tables.origin,
+                                   self.robot)
+
+    def with_depth(self, state: State, image: jax.Array) -> State:
+        """`state` holding `image` as its current depth image (and observation)."""
+        image = jnp.where(jnp.isfinite(image), image, 1.0)  # a NaN state must not leak
+        info = state.info["env"].replace(depth=image)
+        obs = {**state.obs, OBS_DEPTH: image} if self.cfg.depth.enabled else state.obs
+        return state.replace(obs=obs, info={**state.info, "env": info})
+
+    def depth_rays(self, state: State) -> tuple[jax.Array, jax.Array]:
+        """World-frame origin (3,) and unit directions (H*W, 3) of the rays the camera casts
+        for one env's state, for checking the image with another ray caster."""
+        pos, _, rpy = sensing.base_pose(state.pipeline_state, self.robot)
+        return sensing.depth_rays(self.cfg.depth, self._camera_dirs, pos, rpy[2])
+
+    def _blank_depth(self) -> jax.Array:
+        d = self.cfg.depth
+        return jnp.ones((d.height, d.width, 1) if d.enabled else (0, 0, 1), jnp.float32)
 
     # ---- pieces of the step ------------------------------------------------------------
     def _after_physics(self, state: State, data: mjx.Data, info: EnvInfo, action: jax.Array,
@@ -308,6 +360,8 @@ class BipedEnv(Env):
         prev = contact if prev_contact is None else prev_contact
         rs = sensing.robot_state(data, self.robot, contact, prev, height,
                                  gait.swing_indicators(info.gait))
+        if self.cfg.depth.enabled:
+            return {OBS_STATE: rs, OBS_DEPTH: info.depth}
         return {OBS_STATE: rs}
 
     def _row(self, difficulty: jax.Array) -> jax.Array:

@@ -95,7 +95,7 @@ class AutoResetEnv(Env):
 
     def step(self, state: State, action: jax.Array) -> State:
         """Step the batch; envs that finished come back respawned, keeping done/reward."""
-        nstate = jax.vmap(self.env.step)(state, action)
+        nstate = jax.vmap(lambda s, a: self.env.step(s, a, render=False))(state, action)
         done = nstate.done > 0
 
         # Episode sums restart after an env was done on the previous step.
@@ -117,10 +117,10 @@ class AutoResetEnv(Env):
                                               nstate.metrics["success"] > 0)
             nstate = nstate.replace(info={**nstate.info,
                                           "env": nstate.info["env"].replace(levels=levels)})
-        fresh = jax.vmap(self.env.respawn)(nstate)
+        fresh = jax.vmap(lambda s: self.env.respawn(s, render=False))(nstate)
         pipeline_state = _select(done, fresh.pipeline_state, nstate.pipeline_state)
         obs = _select(done, fresh.obs, nstate.obs)
-        env_info = _select(done, fresh.info["env"].replace(levels=jax.tree_util.tree_map(lambda x: x[0:1].repeat(x.shape[0], 0), fresh.info["env"].levels)), nstate.info["env"])
+        env_info = _select(done, fresh.info["env"], nstate.info["env"])
         clock = state.info[LEVELS_CLOCK] + 1
         info = {**nstate.info, "env": env_info, "episode_metrics": episode,
                 "episode_done": done.astype(jnp.float32), LEVELS_CLOCK: clock}
@@ -128,7 +128,32 @@ class AutoResetEnv(Env):
             jax.lax.cond(clock[0] % self.report_every == 0,
                          lambda lv: jax.debug.callback(self.on_levels, lv),
                          lambda lv: None, env_info.levels)
-        return nstate.replace(pipeline_state=pipeline_state, obs=obs, info=info)
+        out = nstate.replace(pipeline_state=pipeline_state, obs=obs, info=info)
+        if self.env.cfg.depth.enabled:
+            out = jax.lax.cond(clock[0] % self.env.depth_every == 0, self._render_all,
+                               lambda st: self._render_respawned(st, done), out)
+        return out
+
+    # Depth images on a batch-wide 20 Hz clock: every env is rendered on the same steps, and
+    # lax.cond at this (unbatched) level skips the ray casts on the steps in between, which a
+    # per-env schedule under vmap cannot. Envs that respawn between ticks would otherwise see
+    # their old terrain: up to `respawn_budget` of them are rendered on the step they respawn.
+    def _render_all(self, state: State) -> State:
+        images = jax.vmap(self.env.render)(state.pipeline_state)
+        return jax.vmap(self.env.with_depth)(state, images)
+
+    def _render_respawned(self, state: State, done: jax.Array) -> State:
+        n = done.shape[0]
+        budget = min(self.env.cfg.depth.respawn_budget, n)
+        (idx,) = jnp.nonzero(done, size=budget, fill_value=n)
+        valid = idx < n
+        safe = jnp.where(valid, idx, 0)
+        picked = jax.tree_util.tree_map(lambda x: x[safe], state.pipeline_state)
+        images = jax.vmap(self.env.render)(picked)
+        current = state.info["env"].depth
+        target = jnp.where(valid, safe, n)  # out-of-range rows are dropped by the scatter
+        depth = current.at[target].set(images, mode="drop")
+        return jax.vmap(self.env.with_depth)(state, depth)
 
 
 def wrap_for_training(env: BipedEnv, episode_length: int | None = None, action_repeat: int = 1,
