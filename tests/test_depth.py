@@ -1,0 +1,161 @@
+"""The depth camera against an independent ray caster (plain MuJoCo's mj_ray) and geometry."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from mujoco import mjx
+
+from mjx_biped import sensing, terrain
+from mjx_biped.config import EnvConfig
+from mjx_biped.env import OBS_DEPTH, make_env
+from mjx_biped.robot import JOINT_NAMES
+
+N_POSES = 3
+
+
+@pytest.fixture(scope="module")
+def envs():
+    """One small env per terrain type at d10, with a jitted posed-render function."""
+    out = {}
+    for kind in terrain.TERRAINS:
+        env = make_env(kind, n_levels=1, n_variants=1, levels=(10,))
+        out[kind] = env
+    return out
+
+
+def _posed_state(env, rng: np.random.Generator):
+    """A reset state moved to a random point along the path with a random yaw and legs."""
+    state = env.reset(jax.random.PRNGKey(int(rng.integers(1 << 30))))
+    grid = env.grid
+    n = int(grid.path_n[0, 0])
+    k = int(rng.integers(0, n))
+    x, y = grid.path[0, 0, k]
+    r = env.robot
+    qpos = np.array(state.pipeline_state.qpos)
+    ground = float(grid.height_at(np.array([x]), np.array([y]))[0])
+    qpos[r.root_qpos: r.root_qpos + 3] = [x, y, max(ground, 0.0) + 0.9 + rng.uniform(-0.05, 0.1)]
+    yaw = rng.uniform(-np.pi, np.pi)
+    roll, pitch = rng.uniform(-0.15, 0.15, 2)
+    quat = np.zeros(4)
+    mujoco.mju_euler2Quat(quat, np.array([roll, pitch, yaw]), "xyz")
+    qpos[r.root_qpos + 3: r.root_qpos + 7] = quat
+    lo, hi = r.joint_range[:, 0], r.joint_range[:, 1]
+    qpos[r.joint_qpos] = rng.uniform(lo * 0.5, hi * 0.5)
+    data = mjx.kinematics(env.mjx_model, state.pipeline_state.replace(qpos=jnp.asarray(qpos)))
+    return state.replace(pipeline_state=data)
+
+
+def _mj_ray_depth(env, state) -> np.ndarray:
+    """The same rays cast by plain MuJoCo (which does intersect heightfields), in metres."""
+    model, data = env.to_mujoco(state)
+    origin, dirs = (np.asarray(a, np.float64) for a in env.depth_rays(state))
+    gid = np.zeros(1, np.int32)
+    out = np.empty(len(dirs))
+    for i, d in enumerate(dirs):
+        dist = mujoco.mj_ray(model, data, origin, d, None, 1, -1, gid)
+        out[i] = dist if dist >= 0 else np.inf
+    cfg = env.cfg.depth
+    return np.clip(out, cfg.near, cfg.far)
+
+
+@pytest.mark.parametrize("kind", terrain.TERRAINS)
+def test_depth_matches_mj_ray_on_every_terrain(envs, kind):
+    env = envs[kind]
+    cfg = env.cfg.depth
+    render = jax.jit(env.render)
+    rng = np.random.default_rng(7)
+    agree = []
+    for _ in range(N_POSES):
+        state = _posed_state(env, rng)
+        ours = np.asarray(render(state.pipeline_state)).ravel() * (cfg.far - cfg.near) + cfg.near
+        ref = _mj_ray_depth(env, state)
+        agree.append(np.abs(ours - ref) < 0.01)
+    frac = np.mean(np.concatenate(agree))
+    assert frac >= 0.99, f"{kind}: only {frac:.4f} of pixels within 1 cm of mj_ray"
+
+
+def test_flat_ground_at_known_height(envs):
+    """Run-up of the gaps terrain is flat at 0: depth = camera height / -dz where no robot."""
+    env = envs["gaps"]
+    cfg = env.cfg.depth
+    state = env.reset(jax.random.PRNGKey(0))
+    origin, dirs = (np.asarray(a) for a in env.depth_rays(state))
+    image = np.asarray(jax.jit(env.render)(state.pipeline_state)).ravel()
+    robot = np.asarray(sensing.robot_ray_distances(env.mjx_model, state.pipeline_state,
+                                                   jnp.asarray(origin), jnp.asarray(dirs)))
+    expected = origin[2] / -dirs[:, 2]  # the run-up under the camera is at height 0
+    hits = dirs[:, 2] < 0
+    ground_xy = origin[:2] + expected[:, None] * dirs[:, :2]
+    # flat ground there and within two cells around (a ray at a pit's edge is no analytic case)
+    on_runup = hits.copy()
+    for dx in (-0.04, 0.0, 0.04):
+        for dy in (-0.04, 0.0, 0.04):
+            h = np.asarray(env.grid.height_at(ground_xy[:, 0] + dx, ground_xy[:, 1] + dy))
+            on_runup &= h == 0.0
+    on_runup &= (expected < cfg.far) & ~np.isfinite(robot)
+    assert on_runup.sum() > 1000  # most of the image is that flat ground
+    metres = image * (cfg.far - cfg.near) + cfg.near
+    assert np.abs(metres[on_runup] - expected[on_runup]).max() < 0.005
+    # a ray that would travel past 2 m reads 1, and values stay inside [0, 1]
+    assert image.min() >= 0.0 and image.max() <= 1.0
+
+
+def test_foot_in_view_appears_at_its_pixels(envs):
+    """Swing the right foot forward under the camera: the pixels it covers read its distance."""
+    env = envs["gaps"]
+    cfg = env.cfg.depth
+    r = env.robot
+    state = env.reset(jax.random.PRNGKey(0))
+    qpos = np.array(state.pipeline_state.qpos)
+    names = [f"right_{j}" for j in ("hip_pitch", "knee", "ankle_pitch")]
+    idx = [r.joint_qpos[JOINT_NAMES.index(n)] for n in names]
+    qpos[idx] = [-0.6, 0.0, 0.6]  # right leg straight out in front, sole level
+    data = mjx.kinematics(env.mjx_model, state.pipeline_state.replace(qpos=jnp.asarray(qpos)))
+    state = state.replace(pipeline_state=data)
+    image = np.asarray(jax.jit(env.render)(data))[..., 0]
+    origin, dirs = (np.asarray(a) for a in env.depth_rays(state))
+    foot = np.asarray(data.geom_xpos[mujoco.mj_name2id(env.mj_model, mujoco.mjtObj.mjOBJ_GEOM,
+                                                       "right_foot")])
+    # The pixel whose ray passes closest to the foot centre.
+    rel = foot - origin
+    along = dirs @ rel
+    miss = np.linalg.norm(rel[None] - along[:, None] * dirs, axis=1)
+    k = int(np.argmin(miss))
+    assert miss[k] < 0.03
+    row, col = divmod(k, cfg.width)
+    metres = image[row, col] * (cfg.far - cfg.near) + cfg.near
+    # The foot box is 4 cm thick: the hit lies at most ~3 cm before its centre.
+    assert along[k] - 0.04 < metres < along[k] + 0.005
+    # and it is well in front of the ground behind it
+    ground = origin[2] / -dirs[k, 2]
+    assert metres < ground - 0.05
+    # the right foot is in the right half of the image (column 0 is the left edge)
+    assert col >= cfg.width // 2
+
+
+def test_depth_schedule_and_obs_key(envs):
+    """20 Hz: the image changes only on every 6th control step and sits in obs."""
+    env = envs["stairs"]
+    assert env.depth_every == 6
+    step = jax.jit(env.step)
+    state = env.reset(jax.random.PRNGKey(1))
+    assert state.obs[OBS_DEPTH].shape == (48, 48, 1)
+    changed = []
+    for _ in range(12):
+        prev = np.asarray(state.obs[OBS_DEPTH])
+        state = step(state, jnp.zeros(env.action_size))
+        changed.append(bool(np.any(np.asarray(state.obs[OBS_DEPTH]) != prev)))
+    assert changed == [False] * 5 + [True] + [False] * 5 + [True]
+
+
+def test_depth_off_has_no_pixels():
+    cfg = EnvConfig()
+    cfg = dataclasses.replace(cfg, depth=dataclasses.replace(cfg.depth, enabled=False))
+    env = make_env("flat", cfg, n_levels=1, n_variants=1)
+    assert set(env.observation_size) == {"state"}
