@@ -27,7 +27,9 @@ def project(path: jax.Array, cum: jax.Array, xy: jax.Array) -> tuple[jax.Array, 
     dist2 = jnp.where(valid, jnp.sum((xy - foot) ** 2, axis=-1), jnp.inf)
     i = jnp.argmin(dist2)
     seg_len = jnp.sqrt(jnp.where(valid[i], seg_len2[i], 1.0))
-    progress = cum[i] + t[i] * seg_len
+    # Interpolate the stored arc lengths (not cum[i] + t |seg| in float32), so the end of
+    # the path projects to exactly cum[-1] == the path length and success can fire there.
+    progress = cum[i] + t[i] * (cum[i + 1] - cum[i])
     d = seg[i] / seg_len
     rel = xy - a[i]
     lateral = d[0] * rel[1] - d[1] * rel[0]

@@ -1,0 +1,167 @@
+"""Shared fixtures: one small env per session and its compiled reset / rollout.
+
+On a CPU, compiling `env.step` costs 15-35 s and the wrapper step more, so every test shares
+one env and two compiled functions: `reset_at` and `rollout`, a jitted lax.scan of up to
+`MAX_STEPS` control steps whose step count is a traced argument (steps past it are skipped
+by lax.cond), so a 1-step check and a 10 s walk reuse one compilation. (test_env.py adds
+one compiled wrapper run of its own.)
+
+The env is the flat terrain at difficulties 1 and 2, two variants each, in the *eval* layout
+(seven bends, paths of ~11 m): long enough that the guided robot walks 10 s at 1 m/s without
+reaching the end. Everything else is the default config, depth camera included.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from brax.envs.base import State
+
+import mjx_biped
+from mjx_biped import curriculum
+from mjx_biped.env import BipedEnv
+
+MAX_STEPS = 1200  # 10 s at 120 Hz: the longest rollout any test needs
+ENV_KW = {"n_levels": 2, "n_variants": 2, "layout": "eval", "seed": 0}
+
+
+def make_levels(difficulty: int = 1, guide: float = 1.0, perturb: float = 0.0,
+                stage: int = 1, streak: int = 0) -> curriculum.Levels:
+    """One env's curriculum levels as the env state holds them."""
+    return curriculum.Levels(
+        difficulty=jnp.int32(difficulty), guide=jnp.float32(guide),
+        perturb=jnp.float32(perturb), stage=jnp.int32(stage), streak=jnp.int32(streak))
+
+
+def stack(trees: list) -> object:
+    """Stack unbatched pytrees (states, levels) into one batch."""
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *trees)
+
+
+def with_qpos_qvel(state: State, qpos: np.ndarray | None = None,
+                   qvel: np.ndarray | None = None) -> State:
+    """`state` with its pipeline_state qpos/qvel replaced (the step recomputes the rest)."""
+    data = state.pipeline_state
+    if qpos is not None:
+        data = data.replace(qpos=jnp.asarray(qpos, jnp.float32))
+    if qvel is not None:
+        data = data.replace(qvel=jnp.asarray(qvel, jnp.float32))
+    return state.replace(pipeline_state=data)
+
+
+def with_env_info(state: State, **fields: object) -> State:
+    """`state` with fields of its `info["env"]` (EnvInfo) replaced."""
+    info = state.info["env"].replace(**fields)
+    return state.replace(info={**state.info, "env": info})
+
+
+def _record(env: BipedEnv, s: State) -> dict[str, jax.Array]:
+    """What a rollout keeps of each step."""
+    d, r, info = s.pipeline_state, env.robot, s.info["env"]
+    return {
+        "done": s.done,
+        "reward": s.reward,
+        "metrics": s.metrics,
+        "obs": s.obs["state"],
+        "obs_finite": jnp.all(jnp.stack([jnp.all(jnp.isfinite(x))
+                                         for x in jax.tree_util.tree_leaves(s.obs)])),
+        "qpos": d.qpos,
+        "qvel": d.qvel,
+        "xfrc_base": d.xfrc_applied[r.base_body],
+        "perturb_left": info.perturb.steps_left,
+        "perturb_wrench": info.perturb.wrench,
+        "gait_index": info.gait.index,
+        "swing_left": info.gait.swing_left,
+        "contact": info.contact,
+        "steps": info.steps,
+        "truncation": s.info["truncation"],
+    }
+
+
+def make_rollout(env: BipedEnv) -> Callable[[State, jax.Array, int], tuple[State, dict]]:
+    """jit(state, action, n) -> (state after n steps, per-step records of MAX_STEPS rows).
+
+    The same `action` is applied every step; rows past `n` repeat the last state. The raw env
+    never resets itself, so rows after a `done` continue the finished episode's physics.
+    """
+    def run(state: State, action: jax.Array, n: jax.Array) -> tuple[State, dict]:
+        def body(carry: State, i: jax.Array) -> tuple[State, dict]:
+            new = jax.lax.cond(i < n, lambda s: env.step(s, action), lambda s: s, carry)
+            return new, _record(env, new)
+        return jax.lax.scan(body, state, jnp.arange(MAX_STEPS))
+
+    jitted = jax.jit(run)
+
+    def call(state: State, action: jax.Array | None = None, n: int = MAX_STEPS
+             ) -> tuple[State, dict]:
+        a = jnp.zeros(env.action_size) if action is None else jnp.asarray(action, jnp.float32)
+        final, rec = jitted(state, a, jnp.int32(n))
+        rec = jax.tree_util.tree_map(lambda x: np.asarray(x)[:n], rec)
+        return final, rec
+
+    return call
+
+
+def sole_bottoms(model: mujoco.MjModel, qpos: np.ndarray, sole_geoms: np.ndarray) -> np.ndarray:
+    """World z of the lowest point of each sole sphere, by plain MuJoCo kinematics."""
+    d = mujoco.MjData(model)
+    d.qpos[:] = qpos
+    mujoco.mj_kinematics(model, d)
+    return d.geom_xpos[sole_geoms, 2] - model.geom_size[sole_geoms, 0]
+
+
+def quat_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """wxyz quaternion of R = Rz(yaw) Ry(pitch) Rx(roll)."""
+    def mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        w1, x1, y1, z1 = a
+        w2, x2, y2, z2 = b
+        return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+                         w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                         w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+                         w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+    qz = np.array([np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)])
+    qy = np.array([np.cos(pitch / 2), 0, np.sin(pitch / 2), 0])
+    qx = np.array([np.cos(roll / 2), np.sin(roll / 2), 0, 0])
+    return mul(mul(qz, qy), qx)
+
+
+def quat_to_mat(q: np.ndarray) -> np.ndarray:
+    """Rotation matrix of a wxyz quaternion (plain MuJoCo, independent of the package)."""
+    m = np.zeros(9)
+    mujoco.mju_quat2Mat(m, np.asarray(q, np.float64) / np.linalg.norm(q))
+    return m.reshape(3, 3)
+
+
+def rz(yaw: float) -> np.ndarray:
+    """Rotation about world z."""
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+@pytest.fixture(scope="session")
+def env() -> BipedEnv:
+    """The session's one environment (flat, eval layout, levels 1-2, two variants)."""
+    return mjx_biped.make_env("flat", **ENV_KW)
+
+
+@pytest.fixture(scope="session")
+def reset_at(env: BipedEnv) -> Callable[[jax.Array, curriculum.Levels], State]:
+    """jit(env.reset_at), compiled once."""
+    return jax.jit(env.reset_at)
+
+
+@pytest.fixture(scope="session")
+def rollout(env: BipedEnv) -> Callable:
+    """The session's compiled rollout (see make_rollout)."""
+    return make_rollout(env)
+
+
+@pytest.fixture(scope="session")
+def start(reset_at: Callable) -> State:
+    """A fresh episode at d1, full guide, no perturbation."""
+    return reset_at(jax.random.PRNGKey(0), make_levels(1, guide=1.0, perturb=0.0))

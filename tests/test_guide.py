@@ -1,0 +1,179 @@
+"""Guide forces and perturbations: the full guide carries a zero policy at ~1 m/s, no guide
+drops it, and impulses arrive at ~2.5 Hz with each DOF in [-p, p]."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from conftest import make_levels
+
+from mjx_biped import guide, sensing
+from mjx_biped.config import GuideConfig, PerturbConfig
+
+HZ = 120
+S = sensing.STATE_SLICES
+
+
+@pytest.fixture(scope="module")
+def guided(env, reset_at, rollout):
+    """10 s of a zero policy under the full guide (level 1) on flat d1, no perturbation."""
+    state = reset_at(jax.random.PRNGKey(1), make_levels(1, guide=1.0, perturb=0.0))
+    return state, rollout(state, n=10 * HZ)[1]
+
+
+def test_full_guide_carries_a_zero_policy_at_1_m_per_s(env, guided) -> None:
+    _state, rec = guided
+    m = rec["metrics"]
+    done = rec["done"] > 0
+    if done.any():  # reaching the path end is the only acceptable way to stop early
+        first = int(np.argmax(done))
+        assert m["success"][first] == 1.0
+        rows = slice(0, first + 1)
+    else:
+        rows = slice(0, len(done))
+    assert np.all(m["fall"][rows] == 0.0)
+    assert np.all(m["nonfinite"][rows] == 0.0)
+    height = rec["obs"][rows, S["height"]][:, 0]
+    assert height.min() > 0.6
+    assert rec["qpos"][rows, 2].min() > 0.6
+    tilt = np.abs(rec["obs"][rows, S["pitch_roll"]]).max()
+    assert tilt < 0.3
+    # Mean heading-frame forward velocity over the last 5 s, and progress along the path.
+    last = slice(5 * HZ, 10 * HZ)
+    fwd = rec["obs"][last, S["base_lin_vel"]][:, 0]
+    assert 0.7 < fwd.mean() < 1.3
+    dist = m["distance"]
+    speed = (dist[10 * HZ - 1] - dist[5 * HZ - 1]) / 5.0
+    assert 0.7 < speed < 1.3
+    assert dist[-1] > 7.0  # 10 s at ~1 m/s, along the curved path
+
+
+def test_guided_walk_follows_the_gait_link(env, guided) -> None:
+    """The guided robot keeps stepping, feet alternating, and each landing restarts the
+    target at the landing foot's segment; between landings the target advances one row."""
+    state, rec = guided
+    n_rows = env.trajectory.shape[0]
+    n_seg = n_rows // 2
+    swing = np.concatenate([[bool(state.info["env"].gait.swing_left)], rec["swing_left"]])
+    flips = np.flatnonzero(swing[1:] != swing[:-1])  # rows whose step saw a landing
+    # About 2 to 4 steps a second (the designed 0.5 s step, or shorter when a guided swing
+    # foot lands early), never sooner than the chatter guard.
+    assert 15 <= len(flips) <= 40
+    assert np.diff(flips).min() >= env._min_swing_steps
+    for k in flips:
+        # swing[k] is the foot that swung into this landing: left -> LEFT segment start.
+        assert rec["gait_index"][k] == (n_seg if swing[k] else 0)
+    index = np.concatenate([[int(state.info["env"].gait.index)], rec["gait_index"]])
+    between = np.setdiff1d(np.arange(len(rec["gait_index"])), flips)
+    np.testing.assert_array_equal(index[between + 1], (index[between] + 1) % n_rows)
+
+
+def test_no_guide_zero_policy_falls(env, reset_at, rollout) -> None:
+    state = reset_at(jax.random.PRNGKey(2), make_levels(1, guide=0.0, perturb=0.0))
+    _, rec = rollout(state, n=4 * HZ)
+    done = rec["done"] > 0
+    assert done.any()
+    first = int(np.argmax(done))
+    assert first < 3 * HZ  # within a few seconds
+    assert rec["metrics"]["fall"][first] == 1.0
+    assert rec["metrics"]["success"][first] == 0.0
+    assert rec["truncation"][first] == 0.0  # a fall is terminal for the value function
+    # With the guide off and p = 0 nothing but the policy pushes the base.
+    np.testing.assert_array_equal(rec["xfrc_base"][: first + 1], 0.0)
+    np.testing.assert_array_equal(rec["qvel"].shape[1], env.mj_model.nv)
+
+
+def test_base_wrench_targets() -> None:
+    cfg = GuideConfig()
+    z = jnp.zeros(3)
+    args = {"pos": jnp.array([0.0, 0.0, 0.91]), "lin_vel": z, "rpy": z, "ang_vel": z,
+                "path_heading": jnp.float32(0.0), "lateral": jnp.float32(0.0),
+                "target_height": jnp.float32(0.91), "goal_speed": 1.0}
+    w = np.asarray(guide.base_wrench(cfg, jnp.float32(1.0), **args))
+    # At rest on target except the speed: pushed forward by kd * 1 m/s, nothing else.
+    np.testing.assert_allclose(w, [cfg.base_kd_lin[0], 0, 0, 0, 0, 0], atol=1e-4)
+    # At the goal speed along a path heading of 90 deg with the base facing it: zero.
+    a = dict(args, lin_vel=jnp.array([0.0, 1.0, 0.0]), path_heading=jnp.float32(np.pi / 2),
+             rpy=jnp.array([0.0, 0.0, np.pi / 2]))
+    np.testing.assert_allclose(guide.base_wrench(cfg, jnp.float32(1.0), **a), 0.0, atol=1e-3)
+    # Left of the centreline by 0.1 m, 5 cm low, rolled +0.1: pushed right, up, rolled back.
+    b = dict(args, lin_vel=jnp.array([1.0, 0.0, 0.0]), lateral=jnp.float32(0.1),
+             pos=jnp.array([0.0, 0.0, 0.86]), rpy=jnp.array([0.1, 0.0, 0.0]))
+    w = np.asarray(guide.base_wrench(cfg, jnp.float32(1.0), **b))
+    np.testing.assert_allclose(w[:3], [0.0, -cfg.base_kp_lin[1] * 0.1, cfg.base_kp_lin[2] * 0.05],
+                               atol=1e-3)
+    np.testing.assert_allclose(w[3:], [-cfg.base_kp_rot[0] * 0.1, 0.0, 0.0], atol=1e-3)
+    # The level scales it linearly, and zero turns it off; guide-base-only keeps it.
+    half = np.asarray(guide.base_wrench(cfg, jnp.float32(0.5), **b))
+    np.testing.assert_allclose(half, 0.5 * w, rtol=1e-6, atol=1e-6)
+    np.testing.assert_array_equal(guide.base_wrench(cfg, jnp.float32(0.0), **b), 0.0)
+    off = GuideConfig(on_base=False)
+    np.testing.assert_array_equal(guide.base_wrench(off, jnp.float32(1.0), **b), 0.0)
+
+
+def test_joint_torques_pd() -> None:
+    cfg = GuideConfig()
+    q = jnp.linspace(-0.5, 0.5, 12)
+    qd = jnp.linspace(1.0, -1.0, 12)
+    target = jnp.zeros(12)
+    tau = np.asarray(guide.joint_torques(cfg, jnp.float32(0.65), q, qd, target))
+    np.testing.assert_allclose(tau, 0.65 * (-cfg.joint_kp * np.asarray(q) - cfg.joint_kd * np.asarray(qd)),
+                               rtol=1e-5, atol=1e-5)
+    np.testing.assert_array_equal(
+        guide.joint_torques(GuideConfig(on_joints=False), jnp.float32(1.0), q, qd, target), 0.0)
+
+
+def _perturb_process(magnitude: float, n: int, seed: int = 0):
+    cfg = PerturbConfig()
+
+    @jax.jit
+    def run(key):
+        def body(s, k):
+            s = guide.perturb_step(cfg, s, jnp.float32(magnitude), float(HZ), k)
+            return s, (guide.perturb_wrench(s), s.steps_left)
+        return jax.lax.scan(body, guide.no_perturbation(), jax.random.split(key, n))[1]
+
+    wrench, left = run(jax.random.PRNGKey(seed))
+    return np.asarray(wrench), np.asarray(left)
+
+
+def test_perturbations_arrive_at_2_5_hz_within_p() -> None:
+    n = 200 * HZ  # 200 s: ~500 impulses
+    wrench, left = _perturb_process(1000.0, n)
+    active = np.any(wrench != 0, axis=1)
+    np.testing.assert_array_equal(active, left > 0)
+    starts = int(np.sum(active & ~np.concatenate([[False], active[:-1]])))
+    rate = starts / (n / HZ)
+    assert rate == pytest.approx(PerturbConfig().rate_hz, rel=0.15)
+    # Random intervals: the gaps between impulses spread like a geometric law's (cv ~ 1).
+    gaps = np.diff(np.flatnonzero(active))
+    assert 0.7 < gaps.std() / gaps.mean() < 1.3
+    # Each of the 6 DOF uniform in [-p, p]: bounded, filling the range, centred.
+    draws = wrench[active]
+    assert np.all(np.abs(draws) <= 1000.0)
+    assert np.all(np.abs(draws).max(axis=0) > 950.0)
+    np.testing.assert_allclose(draws.mean(axis=0), 0.0, atol=120.0)
+    np.testing.assert_allclose(draws.std(axis=0), 1000.0 / np.sqrt(3), rtol=0.15)
+    # One control step each (duration_steps = 1).
+    assert PerturbConfig().duration_steps == 1
+    assert np.all(left <= 1)
+
+
+def test_no_perturbation_at_p_zero() -> None:
+    wrench, _ = _perturb_process(0.0, 20 * HZ, seed=3)
+    np.testing.assert_array_equal(wrench, 0.0)
+
+
+def test_env_applies_the_perturbation_to_the_base(env, reset_at, rollout) -> None:
+    """In the env at p = 1000 N with the guide off, the base wrench is exactly the impulse."""
+    state = reset_at(jax.random.PRNGKey(4), make_levels(1, guide=0.0, perturb=1000.0))
+    _, rec = rollout(state, n=10 * HZ)
+    applied = rec["xfrc_base"]
+    np.testing.assert_array_equal(applied, np.where(rec["perturb_left"][:, None] > 0,
+                                                    rec["perturb_wrench"], 0.0))
+    count = int(np.sum(np.any(applied != 0, axis=1)))
+    assert 10 <= count <= 45  # Poisson, mean ~24.5 in 10 s
+    assert np.abs(applied).max() <= 1000.0
+    assert np.abs(applied).max() > 500.0
