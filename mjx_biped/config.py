@@ -90,8 +90,8 @@ class RewardWeights:
 class GuideConfig:
     """PD guide forces (never observed by the policy), scaled by the env's guide level f."""
 
-    base_kp_lin: tuple[float, float, float] = (0.0, 1500.0, 2500.0)  # N/m on (forward, lateral, z)
-    base_kd_lin: tuple[float, float, float] = (300.0, 200.0, 200.0)  # N s/m
+    base_kp_lin: tuple[float, float, float] = (0.0, 1500.0, 4000.0)  # N/m on (forward, lateral, z)
+    base_kd_lin: tuple[float, float, float] = (500.0, 200.0, 300.0)  # N s/m
     base_kp_rot: tuple[float, float, float] = (400.0, 400.0, 200.0)  # N m/rad (roll, pitch, yaw)
     base_kd_rot: tuple[float, float, float] = (40.0, 40.0, 20.0)  # N m s/rad
     joint_kp: float = 150.0  # N m/rad on each of the 12 joints

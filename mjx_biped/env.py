@@ -119,7 +119,8 @@ class BipedEnv(Env):
         )
         self._data0 = mjx.make_data(self.mjx_model)
         self._sole_geoms = jnp.asarray(self.robot.sole_geoms)
-        self._min_swing_steps = max(1, int(round(0.2 * cfg.gait.step_time * cfg.sim.control_hz)))
+        # A landing sooner than 0.4 of a step after the last one is the lifted foot chattering.
+        self._min_swing_steps = max(1, int(round(0.4 * cfg.gait.step_time * cfg.sim.control_hz)))
         self._camera_dirs = jnp.asarray(sensing.camera_directions(cfg.depth))
         self.depth_every = int(round(cfg.sim.control_hz / cfg.depth.rate_hz))
 
