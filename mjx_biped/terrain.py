@@ -83,13 +83,13 @@ PIT_DEPTH = -1.0  # m, height where there is nothing to stand on
 TILE_SIZE: dict[str, tuple[float, float]] = {"train": (19.0, 8.4), "eval": (60.0, 9.0)}
 
 # Layout of a walkway, metres.
-SPAWN_X = 0.5
+SPAWN_X = 0.6
 SPAWN_JITTER = 0.05  # +- random offset of the spawn (and the whole walkway) in x and y
 RUN_UP = (1.4, 1.6)  # spawn -> first artifact
 SPACING = (1.0, 1.4)  # end of one artifact -> start of the next
 RUN_OUT = 1.5  # last artifact -> end of the surface
 END_MARGIN = 0.3  # success point lies this far before the end of the surface
-BACK_MARGIN = 0.3  # surface behind the spawn
+BACK_MARGIN = 0.4  # surface behind the spawn: the rear heel stands 0.32 m back
 PATH_STEP = 0.05  # max spacing of the centreline polyline
 EDGE_MARGIN = 0.1  # surface keeps at least this far from the tile border
 CORRIDOR_WIDTH = 1.5

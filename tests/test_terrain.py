@@ -213,12 +213,13 @@ def test_spawn_on_surface_heading_along_path(kind: str) -> None:
             s = sample(kind, d, 0, layout)
             x, y, yaw = s.spawn
             assert (x, y) == pytest.approx(tuple(s.path[0]), abs=1e-5)
-            assert abs(x - 0.5) <= 0.05 + 1e-6
+            assert abs(x - T.SPAWN_X) <= 0.05 + 1e-6
             assert abs(y - s.size[1] / 2) <= 0.05 + 1e-6
             heading = math.atan2(*(s.path[1] - s.path[0])[::-1])
             assert yaw == pytest.approx(heading, abs=1e-6)
-            # Both feet have ground: everything within 0.25 m of the spawn is at 0.
-            xx, yy = np.meshgrid(np.linspace(-0.25, 0.25, 11), np.linspace(-0.25, 0.25, 11))
+            # Both feet have ground: everything from the rear heel (0.32 m back) to 0.25 m
+            # ahead, 0.2 m to each side of the spawn (soles reach 0.13 m), is at 0.
+            xx, yy = np.meshgrid(np.linspace(-0.35, 0.25, 13), np.linspace(-0.2, 0.2, 9))
             assert np.all(s.height_at(x + xx, y + yy) == 0.0)
             # Run-up of about 1.5 m: the first 1.3 m along the path is level ground.
             run_up = s.path[np.linalg.norm(s.path - s.path[0], axis=-1) <= 1.3]

@@ -7,8 +7,10 @@
 
   Physics: 1/240 s timestep, 2 substeps per 120 Hz control step (EnvConfig.sim overrides both).
   Newton solver with few iterations and a pyramidal cone: the fast settings for MJX.
-  max_contact_points caps the contacts kept per geom pair (a sphere on a heightfield would
-  otherwise reserve 4 slots), which cuts constraint rows.
+  max_contact_points caps the contacts MJX keeps per condim group (the deepest ones, over all
+  sole-terrain pairs together, not per pair). A sole sphere on a cell edge or diagonal makes
+  2 to 4 contacts, so 8 soles need 32 slots: a lower cap starves some soles, which then sink
+  (up to 11 mm with 12). 32 is what MJX would reserve anyway; lower it only for speed studies.
 -->
 <mujoco model="biped_scene">
   <include file="biped.xml"/>
@@ -20,7 +22,7 @@
 
   <size memory="16M"/>
   <custom>
-    <numeric name="max_contact_points" data="12"/>
+    <numeric name="max_contact_points" data="32"/>
   </custom>
 
   <visual>
