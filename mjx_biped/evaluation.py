@@ -1,0 +1,560 @@
+"""Evaluation: many trials in parallel at one difficulty -> percentage of the path travelled.
+
+The paper's metric: the mean, over trials, of the distance travelled along the path as a
+percentage of the total path length (the env metric `distance_frac` at the episode's end:
+the furthest progress along the centreline over the path length, clipped to 0..1).
+Trials run on the evaluation layout (seven artifacts), with the deterministic policy and
+no guide forces (guide level 0), optionally with perturbations of magnitude p.
+
+All trials run at once: one `vmap` over trials, one jitted loop over the episode (a
+`lax.scan` over chunks of control steps inside a `lax.while_loop` that stops as soon as
+every trial has ended; a trial that ended is frozen). Depth images are rendered for all
+trials on one 20 Hz clock (the env's per-episode schedule, since all trials start together).
+The first few trials' poses are recorded on the way, so a video costs no second rollout.
+
+`evaluate(policy, "stairs", trials=500, difficulty=10)` is the library entry point used by
+eval.py and by training's periodic evaluation; `load_policy(path)` reads a checkpoint.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_biped import curriculum, terrain
+from mjx_biped.config import CurriculumStage, EnvConfig, TrainConfig
+from mjx_biped.env import BipedEnv
+
+DEFAULT_TRIALS = 500
+DEFAULT_DIFFICULTY = 10
+MIN_DIFFICULTY, MAX_DIFFICULTY = terrain.MIN_DIFFICULTY, terrain.MAX_DIFFICULTY
+RECORD_TRIALS = 3  # the first trials whose poses are kept (for videos)
+RECORD_STRIDE = 4  # control steps between kept poses: 120 Hz / 4 = 30 frames per second
+CHUNK_STEPS = 60  # control steps between checks that every trial has ended (0.5 s)
+HISTOGRAM_BINS = 10
+_BARS = " ▁▂▃▄▅▆▇█"
+_RECORDED = ("distance_frac", "distance", "success", "fall", "timeout", "nonfinite")
+
+
+class CheckpointError(ValueError):
+    """A checkpoint or run directory that is missing, unfinished or unreadable."""
+
+
+# --------------------------------------------------------------------------------------
+# Policies.
+
+
+@dataclasses.dataclass(frozen=True)
+class Policy:
+    """A deterministic policy `apply(params, obs, key) -> actions` and its parameters.
+
+    The parameters travel into the jitted rollout as data, so evaluating new parameters of
+    the same network (training's periodic evaluation) reuses one compiled rollout.
+    """
+
+    apply: Callable[[Any, dict, jax.Array], jax.Array]
+    params: Any = None
+
+    def __call__(self, obs: dict, key: jax.Array) -> jax.Array:
+        """Actions in [-1, 1] for a (batched) observation."""
+        return self.apply(self.params, obs, key)
+
+
+# One apply function per wrapped callable, so the rollout (jitted, static on it) compiles once.
+_APPLY_CACHE: dict[int, tuple[Callable, Callable]] = {}
+
+
+def as_policy(policy_fn: Policy | Callable) -> Policy:
+    """Wrap a plain `fn(obs, key) -> actions` (or -> (actions, extras), as Brax's) as a Policy."""
+    if isinstance(policy_fn, Policy):
+        return policy_fn
+    hit = _APPLY_CACHE.get(id(policy_fn))
+    if hit is not None and hit[0] is policy_fn:
+        return Policy(apply=hit[1])
+
+    def apply(_params: Any, obs: dict, key: jax.Array) -> jax.Array:
+        out = policy_fn(obs, key)
+        return out[0] if isinstance(out, tuple) else out
+
+    _APPLY_CACHE[id(policy_fn)] = (policy_fn, apply)
+    return Policy(apply=apply)
+
+
+def brax_policy(make_policy: Callable, params: Any) -> Policy:
+    """The deterministic policy of Brax PPO's `make_policy` at `params`.
+
+    The parameters are copied to host arrays of JAX's canonical dtypes: the rollout then
+    sees one signature whatever state Brax's buffers are in (and Brax may donate them).
+    """
+    host = jax.tree_util.tree_map(lambda x: np.asarray(jnp.asarray(x)), params)
+    return Policy(apply=_deterministic_apply(make_policy), params=host)
+
+
+def _deterministic_apply(make_policy: Callable) -> Callable:
+    hit = _APPLY_CACHE.get(id(make_policy))
+    if hit is not None and hit[0] is make_policy:
+        return hit[1]
+
+    def apply(params: Any, obs: dict, key: jax.Array) -> jax.Array:
+        return make_policy(params, deterministic=True)(obs, key)[0]
+
+    _APPLY_CACHE[id(make_policy)] = (make_policy, apply)
+    return apply
+
+
+def load_policy(path: str) -> tuple[Policy, TrainConfig]:
+    """The deterministic policy and training config of a run directory or checkpoint.
+
+    A run directory gives its latest finished checkpoint. Raises CheckpointError.
+    """
+    from mjx_biped import training  # training imports this module
+
+    return training.load_checkpoint_policy(path)
+
+
+# --------------------------------------------------------------------------------------
+# The evaluation environment.
+
+
+def check_difficulty(difficulty: int) -> int:
+    """`difficulty` if it is an integer in 1..12, else ValueError."""
+    if isinstance(difficulty, bool) or int(difficulty) != difficulty or not (
+            MIN_DIFFICULTY <= difficulty <= MAX_DIFFICULTY):
+        raise ValueError(f"difficulty must be an integer in {MIN_DIFFICULTY}..{MAX_DIFFICULTY}, "
+                         f"got {difficulty!r}")
+    return int(difficulty)
+
+
+def time_limit_for(path_length: float, goal_speed: float) -> float:
+    """Seconds an evaluation episode may last: twice the walk at goal speed, plus 5 s."""
+    return float(path_length) / goal_speed * 2.0 + 5.0
+
+
+def make_eval_env(kind: str, difficulty: int, config: EnvConfig | None = None,
+                  n_variants: int = 16, time_limit: float = 0.0,
+                  layout: str = "eval") -> BipedEnv:
+    """The evaluation world: `n_variants` samples of `kind` at one difficulty, seven artifacts.
+
+    The time limit is `time_limit` if positive, else from the longest path of the grid.
+    """
+    cfg = config or EnvConfig()
+    if kind not in terrain.TERRAINS:
+        raise ValueError(f"unknown terrain {kind!r}; valid: {', '.join(terrain.TERRAINS)}")
+    difficulty = check_difficulty(difficulty)
+    if n_variants < 1:
+        raise ValueError(f"n_variants must be >= 1, got {n_variants}")
+    tcfg = dataclasses.replace(cfg.terrain, kind=kind, layout=layout, n_levels=1,
+                               levels=(difficulty,), n_variants=n_variants,
+                               initial_difficulty=difficulty)
+    grid = terrain.build_grid(kind, 1, n_variants, tcfg.seed, layout=layout, levels=[difficulty])
+    limit = time_limit if time_limit > 0 else time_limit_for(grid.path_length.max(),
+                                                              cfg.goal_speed)
+    cfg = dataclasses.replace(cfg, terrain=tcfg,
+                              termination=dataclasses.replace(cfg.termination, time_limit=limit))
+    return BipedEnv(cfg, grid)
+
+
+def eval_env_for(cfg: TrainConfig, difficulty: int | None = None) -> BipedEnv:
+    """The evaluation env of a training config (its terrain, physics and eval settings)."""
+    return make_eval_env(cfg.env.terrain.kind,
+                         cfg.eval_difficulty if difficulty is None else difficulty,
+                         cfg.env, n_variants=cfg.eval_variants, time_limit=cfg.eval_time_limit)
+
+
+# --------------------------------------------------------------------------------------
+# Rollouts.
+
+
+@dataclasses.dataclass(frozen=True)
+class Trials:
+    """Per-trial outcomes of one evaluation (numpy arrays of shape (trials,))."""
+
+    distance_frac: np.ndarray  # furthest progress over path length at the episode's end, 0..1
+    distance: np.ndarray  # m
+    success: np.ndarray  # bool, reached the end of the path
+    fall: np.ndarray  # bool
+    timeout: np.ndarray  # bool
+    nonfinite: np.ndarray  # bool, the simulation diverged
+    steps: np.ndarray  # int, control steps the episode lasted
+    variant: np.ndarray  # int, terrain sample of each trial
+    poses: np.ndarray  # (RECORD_TRIALS, frames, nq) qpos of the first trials every RECORD_STRIDE
+    frames: np.ndarray  # (RECORD_TRIALS,) valid frames of each recorded trial
+
+
+def _freeze(done: jax.Array, old: Any, new: Any) -> Any:
+    """Per trial: keep `old` where the trial had already ended."""
+    def pick(a: jax.Array, b: jax.Array) -> jax.Array:
+        mask = jnp.reshape(done, done.shape + (1,) * (a.ndim - done.ndim))
+        return jnp.where(mask, a, b)
+    return jax.tree_util.tree_map(pick, old, new)
+
+
+class Evaluator:
+    """Trials of one env at a fixed batch size; compiled once per policy network."""
+
+    def __init__(self, env: BipedEnv, trials: int):
+        if trials < 1:
+            raise ValueError(f"trials must be >= 1, got {trials}")
+        self.env = env
+        self.trials = int(trials)
+        self._rollout = jax.jit(self._make_rollout(), static_argnums=0)
+        self._compiled: dict[Callable, Any] = {}
+
+    def compile(self, policy_fn: Policy | Callable) -> None:
+        """Compile the rollout for this policy's network ahead of time (e.g. in a thread)."""
+        policy = as_policy(policy_fn)
+        args = (policy.params, jax.random.PRNGKey(0), self.levels(None, 0.0, 0.0))
+        self._compiled[policy.apply] = self._rollout.lower(policy.apply, *args).compile()
+
+    def _make_rollout(self) -> Callable:
+        env, n = self.env, self.trials
+        n_rec = min(RECORD_TRIALS, n)
+        max_steps = env.cfg.episode_steps
+        n_chunks = math.ceil(max_steps / CHUNK_STEPS)
+        n_frames = n_chunks * CHUNK_STEPS // RECORD_STRIDE + 1
+        nq = env.mj_model.nq
+        depth = env.cfg.depth.enabled
+
+        def render_all(state):
+            # Under vmap the env's own per-step schedule would render on every step.
+            images = jax.vmap(env.render)(state.pipeline_state)
+            return jax.vmap(env.with_depth)(state, images)
+
+        def rollout(apply: Callable, params: Any, rng: jax.Array, levels: curriculum.Levels):
+            k_reset, k_act = jax.random.split(rng)
+            state = jax.vmap(env.reset_at)(jax.random.split(k_reset, n), levels)
+            poses = jnp.zeros((n_frames, n_rec, nq)).at[0].set(state.pipeline_state.qpos[:n_rec])
+            out = {name: jnp.zeros(n) for name in _RECORDED}
+            out["steps"] = jnp.zeros(n, jnp.int32)
+            carry = (state, jnp.zeros(n, bool), out, poses, jnp.int32(0), k_act)
+
+            def step(carry, _):
+                state, done, out, poses, t, key = carry
+                key, k = jax.random.split(key)
+                action = apply(params, state.obs, k)
+                nstate = jax.vmap(lambda s, a: env.step(s, a, render=False))(state, action)
+                if depth:  # all trials start together: one clock is every trial's 20 Hz
+                    nstate = jax.lax.cond((t + 1) % env.depth_every == 0, render_all,
+                                          lambda s: s, nstate)
+                ended = (nstate.done > 0) & ~done
+                out = {**{name: jnp.where(ended, nstate.metrics[name], out[name])
+                          for name in _RECORDED},
+                       "steps": jnp.where(ended, t + 1, out["steps"])}
+                state = _freeze(done, state, nstate)
+                done = done | ended
+                t = t + 1
+                frame = jnp.where(t % RECORD_STRIDE == 0, t // RECORD_STRIDE, n_frames)
+                poses = poses.at[frame].set(state.pipeline_state.qpos[:n_rec], mode="drop")
+                return (state, done, out, poses, t, key), None
+
+            def chunk(carry):
+                return jax.lax.scan(step, carry, None, length=CHUNK_STEPS)[0]
+
+            def running(carry):
+                return (carry[4] < max_steps) & ~jnp.all(carry[1])
+
+            state, done, out, poses, t, _ = jax.lax.while_loop(running, chunk, carry)
+            return out, state.info["env"].variant, poses
+
+        return rollout
+
+    def run(self, policy_fn: Policy | Callable, seed: int = 0, guide: float = 0.0,
+            perturb: float = 0.0, difficulty: int | None = None) -> Trials:
+        """Run the trials; `difficulty` defaults to the env's first grid row."""
+        policy = as_policy(policy_fn)
+        args = (policy.params, jax.random.PRNGKey(seed), self.levels(difficulty, guide, perturb))
+        compiled = self._compiled.get(policy.apply)
+        try:
+            out, variant, poses = compiled(*args) if compiled else self._rollout(
+                policy.apply, *args)
+        except TypeError:  # parameters of other dtypes than the ahead-of-time compile's
+            out, variant, poses = self._rollout(policy.apply, *args)
+        out = jax.tree_util.tree_map(np.asarray, out)
+        steps = out["steps"]
+        n_rec = poses.shape[1]
+        return Trials(
+            distance_frac=out["distance_frac"], distance=out["distance"],
+            success=out["success"] > 0, fall=out["fall"] > 0, timeout=out["timeout"] > 0,
+            nonfinite=out["nonfinite"] > 0, steps=steps, variant=np.asarray(variant),
+            poses=np.swapaxes(np.asarray(poses), 0, 1),
+            frames=steps[:n_rec] // RECORD_STRIDE + 1)
+
+    def levels(self, difficulty: int | None, guide: float, perturb: float) -> curriculum.Levels:
+        """Batched levels for the trials: fixed difficulty, guide and perturbation."""
+        grid_levels = [int(d) for d in np.asarray(self.env.tables.levels)]
+        d = grid_levels[0] if difficulty is None else check_difficulty(difficulty)
+        if d not in grid_levels:
+            raise ValueError(f"difficulty {d} is not in this env's terrain grid "
+                             f"(levels {grid_levels})")
+        if not 0.0 <= guide <= 1.0:
+            raise ValueError(f"guide must be in 0..1, got {guide}")
+        if perturb < 0:
+            raise ValueError(f"perturbation must be >= 0 N, got {perturb}")
+        n = self.trials
+        return curriculum.Levels(
+            difficulty=jnp.full(n, d, jnp.int32), guide=jnp.full(n, guide, jnp.float32),
+            perturb=jnp.full(n, perturb, jnp.float32),
+            stage=jnp.full(n, int(CurriculumStage.DONE), jnp.int32),
+            streak=jnp.zeros(n, jnp.int32))
+
+
+# --------------------------------------------------------------------------------------
+# Summaries.
+
+
+def summarize(trials: Trials) -> dict:
+    """Mean distance percentage with a 95% confidence interval, outcome rates, histogram."""
+    pct = 100.0 * np.asarray(trials.distance_frac, np.float64)
+    n = pct.size
+    mean = float(pct.mean())
+    std = float(pct.std(ddof=1)) if n > 1 else 0.0
+    half = 1.96 * std / math.sqrt(n)  # normal approximation of the mean's sampling spread
+    counts = histogram(pct)
+    return {
+        "distance_pct": mean,
+        "distance_pct_ci95": [max(0.0, mean - half), min(100.0, mean + half)],
+        "distance_pct_std": std,
+        "success_rate": float(np.mean(trials.success)),
+        "fall_rate": float(np.mean(trials.fall)),
+        "timeout_rate": float(np.mean(trials.timeout)),
+        "nonfinite_rate": float(np.mean(trials.nonfinite)),
+        "distance_m": float(np.mean(trials.distance)),
+        "episode_steps": float(np.mean(trials.steps)),
+        "histogram": counts,
+        "histogram_text": histogram_text(counts),
+        "per_trial_distance_pct": [round(float(x), 3) for x in pct],
+        "per_trial_success": [bool(x) for x in trials.success],
+    }
+
+
+def histogram(pct: np.ndarray, bins: int = HISTOGRAM_BINS) -> list[int]:
+    """Trial counts in `bins` equal bins of 0..100 % (100 % falls in the last)."""
+    idx = np.clip((np.asarray(pct) / (100.0 / bins)).astype(int), 0, bins - 1)
+    return [int(c) for c in np.bincount(idx, minlength=bins)]
+
+
+def histogram_text(counts: list[int]) -> str:
+    """One line: a bar per bin from 0 % to 100 %, height relative to the fullest bin."""
+    top = max(max(counts), 1)
+    bars = "".join(_BARS[0 if c == 0 else max(1, round(c / top * (len(_BARS) - 1)))]
+                   for c in counts)
+    return f"0% |{bars}| 100%"
+
+
+def format_summary(result: dict) -> str:
+    """The lines eval.py prints."""
+    lo, hi = result["distance_pct_ci95"]
+    head = (f"{result['terrain']} d{result['difficulty']}"
+            + (f", perturbation {result['perturb']:g} N" if result["perturb"] else "")
+            + (f", guide {result['guide']:g}" if result["guide"] else "")
+            + f", {result['trials']} trials")
+    return "\n".join([
+        head,
+        f"distance: {result['distance_pct']:.1f}% of the path (95% CI {lo:.1f}-{hi:.1f}%)",
+        f"success: {100 * result['success_rate']:.1f}%   fall: {100 * result['fall_rate']:.1f}%"
+        f"   timeout: {100 * result['timeout_rate']:.1f}%",
+        f"histogram: {result['histogram_text']}  ({' '.join(map(str, result['histogram']))})",
+    ])
+
+
+# --------------------------------------------------------------------------------------
+# The entry point.
+
+_EVALUATORS: list[tuple[BipedEnv, Evaluator]] = []
+_MAX_CACHED = 4
+
+
+def evaluator_for(env: BipedEnv, trials: int) -> Evaluator:
+    """A cached Evaluator for (env, trials), so repeated calls reuse the compiled rollout."""
+    for cached_env, ev in _EVALUATORS:
+        if cached_env is env and ev.trials == trials:
+            return ev
+    ev = Evaluator(env, trials)
+    _EVALUATORS.append((env, ev))
+    del _EVALUATORS[:-_MAX_CACHED]
+    return ev
+
+
+def evaluate(policy_fn: Policy | Callable, env_or_kind: BipedEnv | str,
+             trials: int = DEFAULT_TRIALS, difficulty: int = DEFAULT_DIFFICULTY,
+             perturb: float = 0.0, seed: int = 0, guide: float = 0.0,
+             config: EnvConfig | None = None, n_variants: int = 16,
+             time_limit: float = 0.0) -> dict:
+    """Evaluate a policy: `trials` episodes at `difficulty`, guide level `guide` (0 = off).
+
+    `env_or_kind`: a terrain name (the evaluation layout is built from `config`,
+    `n_variants`, `time_limit`) or an env whose grid holds `difficulty`. Returns the
+    summary dict (`summarize`) plus the settings; the raw per-trial arrays are under
+    "_trials" (not JSON).
+    """
+    if trials < 1:
+        raise ValueError(f"trials must be >= 1, got {trials}")
+    difficulty = check_difficulty(difficulty)
+    if isinstance(env_or_kind, str):
+        env = make_eval_env(env_or_kind, difficulty, config, n_variants, time_limit)
+    else:
+        env = env_or_kind
+    start = time.perf_counter()
+    result = evaluator_for(env, trials).run(policy_fn, seed=seed, guide=guide, perturb=perturb,
+                                            difficulty=difficulty)
+    summary = summarize(result)
+    return {
+        "terrain": env.cfg.terrain.kind, "layout": env.cfg.terrain.layout,
+        "difficulty": difficulty, "perturb": float(perturb), "guide": float(guide),
+        "trials": int(trials), "seed": int(seed),
+        "time_limit_s": env.cfg.termination.time_limit,
+        "path_length_m": float(np.mean(np.asarray(env.tables.path_length)[
+            np.argmin(np.abs(np.asarray(env.tables.levels) - difficulty))][result.variant])),
+        **summary,
+        "seconds": time.perf_counter() - start,
+        "_trials": result,
+    }
+
+
+def public(result: dict) -> dict:
+    """The JSON-ready part of an `evaluate` result."""
+    return {k: v for k, v in result.items() if not k.startswith("_")}
+
+
+# --------------------------------------------------------------------------------------
+# The command line (eval.py is a thin shell over this).
+
+EVAL_EPILOG = """\
+The metric is the paper's: the mean over trials of the distance travelled along the path,
+as a percentage of the path's length (the env's distance_frac at the end of each episode),
+with a 95% confidence interval (normal approximation), the success rate (reached the end of
+the path) and a histogram of the per-trial percentages in 10% bins. Trials run in parallel
+on the evaluation layout (seven artifacts, `eval_variants` random samples of the terrain),
+deterministic policy, no guide forces; --perturb adds random pushes of magnitude p.
+"""
+
+
+def argument_parser(**kwargs: Any) -> Any:
+    """An argparse parser whose errors are one line, `prog: error: ...`, exit code 2."""
+    import argparse
+    import sys
+
+    class OneLineErrors(argparse.ArgumentParser):
+        def error(self, message: str) -> None:  # no usage block: one line on stderr
+            sys.stderr.write(f"{self.prog}: error: {message}\n")
+            sys.exit(2)
+
+    return OneLineErrors(**kwargs)
+
+
+def _arg_difficulty(text: str) -> int:
+    import argparse
+
+    try:
+        return check_difficulty(int(text))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"must be an integer in {MIN_DIFFICULTY}..{MAX_DIFFICULTY}, got {text!r}") from None
+
+
+def _arg_trials(text: str) -> int:
+    import argparse
+
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    return value
+
+
+def _arg_newtons(text: str) -> float:
+    import argparse
+
+    try:
+        value = float(text)
+    except ValueError:
+        value = -1.0
+    if not (value >= 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"must be a number of newtons >= 0, got {text!r}")
+    return value
+
+
+def build_parser(prog: str = "eval.py") -> Any:
+    """The eval.py argument parser."""
+    import argparse
+
+    parser = argument_parser(
+        prog=prog, formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Evaluate a trained policy: percentage of the path travelled.",
+        epilog=EVAL_EPILOG)
+    parser.add_argument("path", metavar="RUN_DIR_OR_CHECKPOINT",
+                        help="a run directory (its latest checkpoint) or a checkpoint directory")
+    parser.add_argument("--difficulty", type=_arg_difficulty, default=DEFAULT_DIFFICULTY,
+                        help=f"terrain difficulty {MIN_DIFFICULTY}..{MAX_DIFFICULTY} "
+                             f"(default {DEFAULT_DIFFICULTY}; the paper also uses 1, 8, 12)")
+    parser.add_argument("--trials", type=_arg_trials, default=DEFAULT_TRIALS,
+                        help=f"episodes, run in parallel (default {DEFAULT_TRIALS})")
+    parser.add_argument("--perturb", type=_arg_newtons, default=0.0, metavar="NEWTONS",
+                        help="perturbation magnitude p: pushes on the base, each of the 6 DOF "
+                             "from U(-p, p) (default 0; the paper's test uses 1000)")
+    parser.add_argument("--seed", type=int, default=0, help="random seed of the trials")
+    parser.add_argument("--json", metavar="OUT.json", default=None,
+                        help="also write the result (and per-trial values) as JSON")
+    parser.add_argument("--video", metavar="OUT.mp4", default=None,
+                        help=f"also render the first {RECORD_TRIALS} trials to an MP4")
+    return parser
+
+
+def main(argv: list[str] | None = None, prog: str = "eval.py") -> int:
+    """eval.py: check the inputs, evaluate, print; write JSON / video if asked."""
+    import json
+    import os
+    import pathlib
+    import sys
+
+    parser = build_parser(prog)
+    args = parser.parse_args(argv)
+    for flag, out in (("--json", args.json), ("--video", args.video)):
+        if out is not None and not pathlib.Path(out).absolute().parent.is_dir():
+            parser.error(f"{flag}: folder {pathlib.Path(out).absolute().parent} does not exist")
+    try:
+        policy, cfg = load_policy(args.path)
+        from mjx_biped import training
+
+        _, step = training.find_checkpoint(args.path)
+    except CheckpointError as e:
+        parser.error(str(e))
+    if args.video:
+        from mjx_biped import render
+
+        try:
+            render.check_gl()
+        except render.RenderError as e:
+            parser.error(f"--video: {e}")
+    env = eval_env_for(cfg, args.difficulty)
+    print(f"evaluating {args.path} (step {step:,}) on {cfg.env.terrain.kind}: {args.trials} "
+          f"trials, time limit {env.cfg.termination.time_limit:.0f} s", file=sys.stderr,
+          flush=True)
+    result = evaluate(policy, env, trials=args.trials, difficulty=args.difficulty,
+                      perturb=args.perturb, seed=args.seed)
+    print(format_summary(result), flush=True)
+    if args.json:
+        out = pathlib.Path(args.json)
+        tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
+        tmp.write_text(json.dumps({"checkpoint": str(args.path), "step": step,
+                                   **public(result)}, indent=2) + "\n")
+        os.replace(tmp, out)
+        print(f"json: {out}")
+    if args.video:
+        from mjx_biped import render
+
+        try:
+            render.video_of_trials(env, result["_trials"], args.video)
+        except render.RenderError as e:
+            print(f"{prog}: error: {e}", file=sys.stderr)
+            return 1
+        print(f"video: {args.video}")
+    return 0

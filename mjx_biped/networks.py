@@ -1,0 +1,91 @@
+"""Policy and value networks for Brax PPO: an MLP on obs["state"], a CNN beside it for pixels.
+
+The observation is a dict. `obs["state"]` (the 51-number robot state) goes through Brax's
+running mean/std normaliser and an MLP. Keys starting with "pixels/" (the depth image, added
+by a later issue) are not normalised: when any is present, each goes through a small CNN
+(Brax's `VisionMLP`) whose features are concatenated with the normalised state before the
+MLP. With no pixel keys the networks are exactly Brax's `make_ppo_networks` on "state".
+
+`network_factory(ppo_cfg)` gives the `network_factory` argument of `ppo.train`; the same
+factory rebuilds the networks from a checkpoint's observation shapes (`load_policy`).
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any, Callable, Mapping, Sequence
+
+from brax.training import distribution, types
+from brax.training import networks as brax_networks
+from brax.training.agents.ppo import networks as ppo_networks
+
+from mjx_biped.config import PPOConfig
+
+STATE_KEY = "state"
+PIXEL_PREFIX = "pixels/"
+
+# A CNN for a 48x48 depth image: three strided convolutions, global average pooling.
+CNN_CHANNELS = (16, 32, 32)
+CNN_KERNELS = (5, 3, 3)
+CNN_STRIDES = (2, 2, 1)
+
+
+def pixel_keys(observation_size: Mapping[str, Any]) -> tuple[str, ...]:
+    """Observation keys that hold images (not normalised, read by the CNN)."""
+    return tuple(sorted(k for k in observation_size if k.startswith(PIXEL_PREFIX)))
+
+
+def activation_fn(name: str) -> Callable:
+    """A Brax-registered activation by name (so checkpoints can name it)."""
+    if name not in brax_networks.ACTIVATION:
+        raise ValueError(f"unknown activation {name!r}; valid: "
+                         f"{', '.join(sorted(brax_networks.ACTIVATION))}")
+    return brax_networks.ACTIVATION[name]
+
+
+def make_networks(
+    observation_size: types.ObservationSize,
+    action_size: int,
+    preprocess_observations_fn: types.PreprocessObservationFn = (
+        types.identity_observation_preprocessor),
+    policy_hidden: Sequence[int] = (256, 256, 128),
+    value_hidden: Sequence[int] = (256, 256, 128),
+    activation: str = "swish",
+) -> ppo_networks.PPONetworks:
+    """PPO policy (tanh-Gaussian) and value networks for a dict observation."""
+    if not isinstance(observation_size, Mapping) or STATE_KEY not in observation_size:
+        raise ValueError(f"the observation must be a dict with a {STATE_KEY!r} key, "
+                         f"got {observation_size!r}")
+    act = activation_fn(activation)
+    pixels = pixel_keys(observation_size)
+    if not pixels:
+        return ppo_networks.make_ppo_networks(
+            observation_size, action_size,
+            preprocess_observations_fn=preprocess_observations_fn,
+            policy_hidden_layer_sizes=tuple(policy_hidden),
+            value_hidden_layer_sizes=tuple(value_hidden),
+            activation=act,
+            policy_obs_key=STATE_KEY,
+            value_obs_key=STATE_KEY,
+        )
+    # The CNN slot: Brax's vision networks normalise only `state_obs_key` and feed every
+    # "pixels/" key through its own CNN; other non-pixel keys are ignored.
+    cnn = dict(cnn_output_channels=CNN_CHANNELS, cnn_kernel_size=CNN_KERNELS,
+               cnn_stride=CNN_STRIDES, cnn_global_pool="avg")
+    size = {k: tuple(observation_size[k]) for k in (STATE_KEY, *pixels)}
+    dist = distribution.NormalTanhDistribution(event_size=action_size)
+    policy = brax_networks.make_policy_network_vision(
+        size, dist.param_size, preprocess_observations_fn=preprocess_observations_fn,
+        hidden_layer_sizes=list(policy_hidden), activation=act, state_obs_key=STATE_KEY, **cnn)
+    value = brax_networks.make_value_network_vision(
+        size, preprocess_observations_fn=preprocess_observations_fn,
+        hidden_layer_sizes=list(value_hidden), activation=act, state_obs_key=STATE_KEY, **cnn)
+    return ppo_networks.PPONetworks(policy_network=policy, value_network=value,
+                                    parametric_action_distribution=dist)
+
+
+def network_factory(cfg: PPOConfig) -> Callable[..., ppo_networks.PPONetworks]:
+    """The `network_factory` for `brax.training.agents.ppo.train`, sized by the config."""
+    activation_fn(cfg.activation)  # fail early on a bad name
+    return functools.partial(make_networks, policy_hidden=tuple(cfg.policy_hidden),
+                             value_hidden=tuple(cfg.value_hidden), activation=cfg.activation)

@@ -1,0 +1,283 @@
+"""Pictures with MuJoCo's own renderer: rollout videos (terrain and depth pictures come later).
+
+    python -m mjx_biped.render video RUN_DIR_OR_CHECKPOINT --out walk.mp4 [--difficulty 10]
+
+Rendering needs an OpenGL context. With MUJOCO_GL naming a backend (egl, osmesa, glfw)
+MuJoCo's choice is used. Otherwise (unset on a machine without a display, or "disable", as
+CI sets it for the tests) a headless context is made here: EGL if libEGL is installed
+(Mesa's software EGL works without a GPU), else OSMesa.
+
+The env's own model holds the whole terrain grid in one heightfield (tens of millions of
+cells), far too much to draw; each rollout is drawn in a model with only the tile its
+episode ran on, placed where that tile lies in the world, so the recorded poses apply as is
+(sampled every HFIELD_STRIDE cells, and without shadows: a software renderer draws a frame
+in about 0.1 s that way).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import ctypes.util
+import dataclasses
+import os
+import pathlib
+import sys
+import warnings
+from typing import Any, Iterator
+
+import mujoco
+import numpy as np
+
+from mjx_biped import evaluation, terrain
+from mjx_biped.env import BipedEnv, build_model
+
+VIDEO_FPS = 120 // evaluation.RECORD_STRIDE  # frames are recorded every RECORD_STRIDE steps
+WIDTH, HEIGHT = 640, 360
+HFIELD_STRIDE = 2  # draw every 2nd heightfield sample (4 cm): 4x fewer cells to rasterise
+CLIP_SECONDS = 10.0  # at most this much of each rollout goes into a video
+_NAMED_BACKENDS = ("egl", "osmesa", "glx", "glfw", "enable", "enabled", "on", "true", "1")
+_DISABLED = ("disable", "disabled", "off", "false", "0")
+
+
+class RenderError(RuntimeError):
+    """No OpenGL context could be made, or a video could not be written."""
+
+
+# --------------------------------------------------------------------------------------
+# OpenGL.
+
+
+def _headless_context_class() -> Any:
+    """MuJoCo's EGL or OSMesa context class, whichever this machine has."""
+    if ctypes.util.find_library("EGL"):
+        os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+        from mujoco.egl import GLContext
+        return GLContext
+    if ctypes.util.find_library("OSMesa"):
+        os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
+        from mujoco.osmesa import GLContext
+        return GLContext
+    raise RenderError("no headless OpenGL found: install libegl1 and libegl-mesa0 (EGL) or "
+                      "libosmesa6 (OSMesa), or set MUJOCO_GL")
+
+
+@contextlib.contextmanager
+def _mujoco_gl_context(cls: Any) -> Iterator[None]:
+    """Let mujoco.Renderer create (and later free) a context of class `cls`."""
+    from mujoco.rendering.classic import gl_context
+
+    missing = object()
+    saved = getattr(gl_context, "GLContext", missing)
+    gl_context.GLContext = cls
+    try:
+        yield
+    finally:
+        if saved is missing:
+            delattr(gl_context, "GLContext")
+        else:
+            gl_context.GLContext = saved
+
+
+def make_renderer(model: mujoco.MjModel, width: int = WIDTH, height: int = HEIGHT
+                  ) -> mujoco.Renderer:
+    """A mujoco.Renderer with a working OpenGL context (see the module docstring)."""
+    choice = os.environ.get("MUJOCO_GL", "").strip().lower()
+    has_display = bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    try:
+        if choice in _NAMED_BACKENDS or (choice == "" and has_display):
+            return mujoco.Renderer(model, height, width)
+        with _mujoco_gl_context(_headless_context_class()):
+            return mujoco.Renderer(model, height, width)
+    except RenderError:
+        raise
+    except Exception as e:  # noqa: BLE001 - GL libraries fail in many ways
+        raise RenderError(f"cannot create an OpenGL context ({type(e).__name__}: {e}); set "
+                          "MUJOCO_GL=egl or osmesa and install its library") from None
+
+
+def check_gl() -> None:
+    """Raise RenderError unless an OpenGL context can be made here."""
+    model = mujoco.MjModel.from_xml_string(
+        '<mujoco><worldbody><geom type="sphere" size="0.1"/></worldbody></mujoco>')
+    make_renderer(model, 16, 16).close()
+
+
+# --------------------------------------------------------------------------------------
+# Models and frames.
+
+
+def tile_model(env: BipedEnv, variant: int, row: int = 0, stride: int = HFIELD_STRIDE
+               ) -> mujoco.MjModel:
+    """A plain MuJoCo model of the env with only terrain tile (row, variant) in its hfield."""
+    grid = env.grid
+    nx, ny = grid.tile_shape
+    heights = grid.heights[row * nx:(row + 1) * nx, variant * ny:(variant + 1) * ny]
+    one = dataclasses.replace(grid, heights=np.ascontiguousarray(heights[::stride, ::stride]),
+                              cell=grid.cell * stride)
+    model = build_model(env.cfg, one)
+    geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "terrain")
+    model.geom_pos[geom, :2] += np.asarray(grid.tile_origin[row, variant], np.float64)
+    return model
+
+
+def tracking_camera(env: BipedEnv, distance: float = 3.5, azimuth: float = 135.0,
+                    elevation: float = -20.0) -> mujoco.MjvCamera:
+    """A camera that follows the base from behind and to the side."""
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+    cam.trackbodyid = env.robot.base_body
+    cam.distance, cam.azimuth, cam.elevation = distance, azimuth, elevation
+    return cam
+
+
+def render_poses(env: BipedEnv, poses: np.ndarray, variant: int, row: int = 0,
+                 width: int = WIDTH, height: int = HEIGHT, shadows: bool = False
+                 ) -> list[np.ndarray]:
+    """RGB frames (height, width, 3) of a sequence of qpos on its terrain tile."""
+    model = tile_model(env, variant, row)
+    data = mujoco.MjData(model)
+    cam = tracking_camera(env)
+    renderer = make_renderer(model, width, height)
+    frames = []
+    try:
+        for qpos in poses:
+            data.qpos[:] = qpos
+            mujoco.mj_kinematics(model, data)
+            mujoco.mj_comPos(model, data)  # the tracking camera looks at the subtree COM
+            mujoco.mj_camlight(model, data)
+            renderer.update_scene(data, camera=cam)
+            renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = shadows
+            renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+            frames.append(renderer.render().copy())
+    finally:
+        renderer.close()
+    return frames
+
+
+def trial_frames(env: BipedEnv, trials: evaluation.Trials, count: int | None = None,
+                 seconds: float = CLIP_SECONDS, width: int = WIDTH, height: int = HEIGHT
+                 ) -> list[np.ndarray]:
+    """Frames of the recorded trials of an evaluation, one after another (each clipped)."""
+    n = trials.poses.shape[0] if count is None else min(count, trials.poses.shape[0])
+    frames: list[np.ndarray] = []
+    for i in range(n):
+        poses = trials.poses[i, :min(int(trials.frames[i]), int(seconds * VIDEO_FPS) + 1)]
+        frames += render_poses(env, poses, int(trials.variant[i]), 0, width, height)
+        frames += [np.zeros_like(frames[-1])] * (VIDEO_FPS // 3)  # a short black gap
+    return frames
+
+
+def write_video(frames: list[np.ndarray], path: str | pathlib.Path, fps: int = VIDEO_FPS
+                ) -> pathlib.Path:
+    """Write an MP4 (H.264 via imageio-ffmpeg) atomically: to a temporary file, then renamed."""
+    import imageio.v2 as imageio
+
+    if not frames:
+        raise RenderError("no frames to write")
+    path = pathlib.Path(path)
+    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix or '.mp4'}")
+    try:
+        with warnings.catch_warnings():
+            # imageio-ffmpeg starts the ffmpeg binary (fork + exec at once: safe with JAX's
+            # threads, which Python warns about anyway).
+            warnings.filterwarnings("ignore", message=r"os\.fork\(\) was called")
+            with imageio.get_writer(tmp, fps=fps, codec="libx264", macro_block_size=8,
+                                    ffmpeg_log_level="error") as writer:
+                for frame in frames:
+                    writer.append_data(frame)
+        os.replace(tmp, path)
+    except Exception as e:  # noqa: BLE001
+        tmp.unlink(missing_ok=True)
+        raise RenderError(f"cannot write {path}: {e}") from None
+    return path
+
+
+def video_of_trials(env: BipedEnv, trials: evaluation.Trials, path: str | pathlib.Path,
+                    count: int | None = None, seconds: float = CLIP_SECONDS) -> pathlib.Path:
+    """Render the recorded trials of an evaluation into an MP4."""
+    return write_video(trial_frames(env, trials, count, seconds), path)
+
+
+# --------------------------------------------------------------------------------------
+# Command line.
+
+
+def _video(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    out = pathlib.Path(args.out)
+    if not out.parent.is_dir():
+        parser.error(f"output folder {out.parent} does not exist")
+    try:
+        policy, cfg = evaluation.load_policy(args.path)
+    except evaluation.CheckpointError as e:
+        parser.error(str(e))
+    env = evaluation.eval_env_for(cfg, args.difficulty)
+    result = evaluation.evaluate(policy, env, trials=args.trials, difficulty=args.difficulty,
+                                 perturb=args.perturb, seed=args.seed)
+    print(evaluation.format_summary(result))
+    try:
+        video_of_trials(env, result["_trials"], out)
+    except RenderError as e:
+        print(f"{parser.prog}: error: {e}", file=sys.stderr)
+        return 1
+    print(f"video: {out}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """`python -m mjx_biped.render <picture> ...`."""
+    parser = evaluation.argument_parser(prog="python -m mjx_biped.render",
+                                        description="Pictures of the biped and its terrain.")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    video = sub.add_parser("video", help="an MP4 of a few evaluation rollouts")
+    video.add_argument("path", help="run directory or checkpoint")
+    video.add_argument("--out", required=True, help="MP4 file to write")
+    video.add_argument("--difficulty", type=_difficulty, default=evaluation.DEFAULT_DIFFICULTY,
+                       help="terrain difficulty 1..12 (default 10)")
+    video.add_argument("--trials", type=_positive, default=evaluation.RECORD_TRIALS,
+                       help=f"rollouts (at most {evaluation.RECORD_TRIALS} are drawn)")
+    video.add_argument("--perturb", type=_non_negative, default=0.0,
+                       help="perturbation magnitude p in N (default 0)")
+    video.add_argument("--seed", type=int, default=0)
+    video.set_defaults(run=_video, parser=video)
+    return parser
+
+
+def _difficulty(text: str) -> int:
+    try:
+        return evaluation.check_difficulty(int(text))
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"must be an integer in {terrain.MIN_DIFFICULTY}..{terrain.MAX_DIFFICULTY}, "
+            f"got {text!r}") from None
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    return value
+
+
+def _non_negative(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = -1.0
+    if not value >= 0:
+        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text!r}")
+    return value
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of `python -m mjx_biped.render`."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    return args.run(args, args.parser)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

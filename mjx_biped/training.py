@@ -1,0 +1,1015 @@
+"""Brax PPO glue: configuration, run directory, progress bar, logs, checkpoints, evaluation.
+
+`train(cfg, run_dir)` trains one policy with `brax.training.agents.ppo.train` on
+`wrappers.wrap_for_training`, and fills the run directory:
+
+    config.json        the resolved TrainConfig (eval.py and --resume read it back)
+    checkpoints/<step> orbax checkpoints: params + normaliser, per-env curriculum levels, metadata
+    metrics.jsonl      one JSON line per report: training episode metrics, levels, losses, sps,
+                       the periodic evaluation (distance percentage, success rate)
+    tb/                TensorBoard event files of the same numbers
+    curve.png          distance percentage and episode reward against environment steps
+    resumes.jsonl      one line per resume: from which step, digest of the restored parameters
+
+Reports: Brax runs `num_evals - 1` training epochs and calls `policy_params_fn` after each
+(and once before the first); each report evaluates the deterministic policy (guide off,
+difficulty `eval_difficulty`, evaluation layout, `eval_trials` trials), writes the metrics
+line, then the checkpoint. Brax's own evaluator is not used (`run_evals=False`); the
+training metrics come from Brax's episode logger (`log_training_metrics=True`), which
+calls `progress_fn` after every training step (that drives the progress bar).
+
+Resume: Brax PPO restores only (normaliser, policy, value) parameters (`restore_params`);
+it cannot restore the optimiser state or its step counter. `--resume` therefore calls
+`ppo.train` again with the latest checkpoint's parameters for the remaining epochs of the
+same plan, and adds the checkpoint's step to every step Brax reports. Adam's moments
+restart from zero (a short transient), and metrics/TensorBoard lines written after the
+checkpoint by the killed run are dropped. Brax does not hand the env state back either, so
+the training wrapper reports the per-env curriculum levels to the host on the last env step
+of every epoch (`wrappers.AutoResetEnv(on_levels=...)`); they are stored in the checkpoint
+and, on resume, the wrapper resets every env at its stored levels.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import hashlib
+import json
+import math
+import os
+import pathlib
+import sys
+import time
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from mjx_biped import config as config_lib
+from mjx_biped import curriculum, evaluation, networks, presets, terrain
+from mjx_biped.config import TrainConfig
+from mjx_biped.evaluation import CheckpointError
+
+CHECKPOINT_FORMAT = "mjx_biped/ppo-checkpoint/1"
+
+# Without an accelerator: a configuration that trains in minutes on a laptop CPU. The depth
+# camera is off: on 2 CPU cores its ray casts cut the env from ~1300 to ~250 steps/s, the CNN
+# training is slower still, and the first 32-env epoch took ~10 minutes to compile
+# (env.depth.enabled=true brings it back).
+CPU_PROFILE: tuple[str, ...] = (
+    "env.depth.enabled=false",
+    "ppo.num_envs=32",
+    "ppo.batch_size=32",
+    "ppo.num_minibatches=8",
+    "ppo.unroll_length=20",
+    "ppo.num_timesteps=300000",
+    "num_evals=7",
+    "eval_trials=16",
+    "eval_variants=4",
+    "env.terrain.n_variants=4",
+)
+
+# Curriculum presets (the paper's ablations) by name: presets.py.
+ABLATIONS: tuple[str, ...] = presets.ABLATIONS
+
+
+class UsageError(ValueError):
+    """Bad user input (the CLIs print it as one line and exit with code 2)."""
+
+
+# --------------------------------------------------------------------------------------
+# Configuration.
+
+
+def backend() -> str:
+    """The JAX backend: "cpu", "gpu" or "tpu"."""
+    return jax.default_backend()
+
+
+def resolve_config(terrain_kind: str, overrides: list[str] | tuple[str, ...] = (),
+                   num_envs: int | None = None, timesteps: int | None = None,
+                   seed: int | None = None, ablation: str = "full",
+                   on_cpu: bool | None = None) -> TrainConfig:
+    """The run's TrainConfig: defaults, the CPU profile if on CPU, the ablation, overrides, flags.
+
+    Later wins: explicit flags (num_envs, timesteps, seed) beat dotted overrides, which beat
+    the ablation preset and the CPU profile.
+    """
+    if terrain_kind not in terrain.TERRAINS:
+        raise UsageError(f"unknown terrain {terrain_kind!r}; valid: {', '.join(terrain.TERRAINS)}")
+    if ablation not in ABLATIONS:
+        raise UsageError(f"unknown ablation {ablation!r}; valid: {', '.join(ABLATIONS)}")
+    on_cpu = backend() == "cpu" if on_cpu is None else on_cpu
+    base = [f"env.terrain.kind={terrain_kind}", f"ablation={ablation}"]
+    base += list(CPU_PROFILE) if on_cpu else []
+    flags = [f"{key}={value}" for key, value in (("ppo.num_envs", num_envs),
+                                                  ("ppo.num_timesteps", timesteps),
+                                                  ("seed", seed)) if value is not None]
+    try:
+        cfg = config_lib.with_overrides(TrainConfig(), base)
+        cfg = dataclasses.replace(cfg, env=presets.apply(ablation, cfg.env))
+        cfg = config_lib.with_overrides(cfg, list(overrides) + flags)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    validate(cfg)
+    return cfg
+
+
+def validate(cfg: TrainConfig) -> TrainConfig:
+    """Raise UsageError for settings Brax PPO or the env would reject later."""
+    p = cfg.ppo
+    if cfg.env.terrain.kind not in terrain.TERRAINS:
+        raise UsageError(f"unknown terrain {cfg.env.terrain.kind!r}; valid: "
+                         f"{', '.join(terrain.TERRAINS)}")
+    if cfg.ablation not in ABLATIONS:
+        raise UsageError(f"unknown ablation {cfg.ablation!r}; valid: {', '.join(ABLATIONS)}")
+    try:
+        curriculum.validate(cfg.env)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    positive = {"ppo.num_envs": p.num_envs, "ppo.num_timesteps": p.num_timesteps,
+                "ppo.batch_size": p.batch_size, "ppo.num_minibatches": p.num_minibatches,
+                "ppo.unroll_length": p.unroll_length, "num_evals": cfg.num_evals,
+                "eval_trials": cfg.eval_trials, "eval_variants": cfg.eval_variants,
+                "ppo.num_updates_per_batch": p.num_updates_per_batch}
+    for key, value in positive.items():
+        if value <= 0:
+            raise UsageError(f"{key} must be > 0, got {value}")
+    if (p.batch_size * p.num_minibatches) % p.num_envs:
+        raise UsageError(
+            f"ppo.batch_size * ppo.num_minibatches ({p.batch_size} * {p.num_minibatches}) must "
+            f"be a multiple of ppo.num_envs ({p.num_envs})")
+    devices = jax.local_device_count()
+    if p.num_envs % devices:
+        raise UsageError(f"ppo.num_envs ({p.num_envs}) must be a multiple of the "
+                         f"{devices} local devices")
+    try:
+        evaluation.check_difficulty(cfg.eval_difficulty)
+    except ValueError as e:
+        raise UsageError(f"eval_difficulty: {e}") from None
+    try:
+        networks.activation_fn(p.activation)
+    except ValueError as e:
+        raise UsageError(f"ppo.activation: {e}") from None
+    return cfg
+
+
+@dataclasses.dataclass(frozen=True)
+class Plan:
+    """How Brax PPO splits a run: epochs of whole training steps, a report after each."""
+
+    steps_per_training_step: int  # env steps per PPO update round (batch * unroll * minibatches)
+    steps_per_epoch: int
+    epochs: int
+
+    @property
+    def total(self) -> int:
+        """Env steps the run will have taken at its end (Brax rounds up to whole epochs)."""
+        return self.steps_per_epoch * self.epochs
+
+    def remaining_epochs(self, done_steps: int) -> int:
+        """Epochs left after `done_steps` (a multiple of steps_per_epoch)."""
+        return max(self.epochs - done_steps // self.steps_per_epoch, 0)
+
+
+def make_plan(cfg: TrainConfig) -> Plan:
+    """The same arithmetic as brax.training.agents.ppo.train (no action repeat, no resets)."""
+    p = cfg.ppo
+    per_step = p.batch_size * p.unroll_length * p.num_minibatches
+    epochs = max(cfg.num_evals - 1, 1)
+    per_epoch = math.ceil(p.num_timesteps / (epochs * per_step)) * per_step
+    return Plan(per_step, per_epoch, epochs)
+
+
+# --------------------------------------------------------------------------------------
+# The run directory.
+
+
+@dataclasses.dataclass(frozen=True)
+class RunDir:
+    """Paths inside one run directory."""
+
+    root: pathlib.Path
+
+    config = property(lambda self: self.root / "config.json")
+    checkpoints = property(lambda self: self.root / "checkpoints")
+    metrics = property(lambda self: self.root / "metrics.jsonl")
+    curve = property(lambda self: self.root / "curve.png")
+    tensorboard = property(lambda self: self.root / "tb")
+    resumes = property(lambda self: self.root / "resumes.jsonl")
+
+
+def default_run_dir(terrain_kind: str, root: str = "runs") -> pathlib.Path:
+    """runs/<terrain>-<timestamp>, made unique with a suffix if needed."""
+    stamp = datetime.datetime.now().strftime("%Y%m%d-%H%M%S")
+    base = pathlib.Path(root) / f"{terrain_kind}-{stamp}"
+    path, i = base, 1
+    while path.exists():
+        i += 1
+        path = base.with_name(f"{base.name}-{i}")
+    return path
+
+
+def latest_run_dir(terrain_kind: str, root: str = "runs") -> pathlib.Path | None:
+    """The most recent runs/<terrain>-* directory, if any."""
+    runs = sorted(pathlib.Path(root).glob(f"{terrain_kind}-*"), key=lambda p: p.stat().st_mtime)
+    return runs[-1] if runs else None
+
+
+def _write_atomic(path: pathlib.Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def save_config(cfg: TrainConfig, path: pathlib.Path) -> None:
+    """config.json, written atomically."""
+    text = json.dumps(config_lib.to_dict(cfg), indent=2, sort_keys=True) + "\n"
+    _write_atomic(path, text.encode())
+
+
+def load_config(path: pathlib.Path) -> TrainConfig:
+    """Read config.json back (CheckpointError if missing or unreadable)."""
+    try:
+        with open(path) as f:
+            return config_lib.from_dict(TrainConfig, json.load(f))
+    except FileNotFoundError:
+        raise CheckpointError(f"no config.json in {path.parent}") from None
+    except (ValueError, TypeError, KeyError) as e:
+        raise CheckpointError(f"{path} is not a valid training config: {e}") from None
+
+
+def read_metrics(path: pathlib.Path) -> list[dict]:
+    """metrics.jsonl as dicts (a torn last line, from a killed run, is skipped)."""
+    rows = []
+    if not path.exists():
+        return rows
+    for line in path.read_text().splitlines():
+        try:
+            rows.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return rows
+
+
+# --------------------------------------------------------------------------------------
+# Checkpoints (orbax: each step is written to a temporary directory, then renamed).
+
+
+def _manager(directory: pathlib.Path, read_only: bool = False) -> Any:
+    import orbax.checkpoint as ocp
+
+    options = ocp.CheckpointManagerOptions(
+        max_to_keep=None, create=not read_only, read_only=read_only,
+        enable_async_checkpointing=False, cleanup_tmp_directories=not read_only,
+        step_format_fixed_length=12)
+    return ocp.CheckpointManager(directory.absolute(), options=options,
+                                 item_names=("params", "levels", "meta"))
+
+
+def _numpy_tree(tree: Any) -> Any:
+    from flax import serialization
+
+    return jax.tree_util.tree_map(np.asarray, serialization.to_state_dict(tree))
+
+
+def params_digest(params: Any) -> str:
+    """SHA-256 of every parameter array (normaliser, policy, value), in path order."""
+    flat = jax.tree_util.tree_flatten_with_path(_numpy_tree(params))[0]
+    h = hashlib.sha256()
+    for path, leaf in sorted(flat, key=lambda kv: jax.tree_util.keystr(kv[0])):
+        arr = np.ascontiguousarray(np.asarray(leaf))
+        h.update(f"{jax.tree_util.keystr(path)}:{arr.dtype}:{arr.shape};".encode())
+        h.update(arr.tobytes())
+    return h.hexdigest()
+
+
+def save_checkpoint(manager: Any, step: int, params: Any, levels: dict[str, np.ndarray],
+                    meta: dict) -> None:
+    """One checkpoint: params (numpy state dict), per-env levels, JSON metadata."""
+    import orbax.checkpoint as ocp
+
+    manager.save(step, args=ocp.args.Composite(
+        params=ocp.args.StandardSave(_numpy_tree(params)),
+        levels=ocp.args.StandardSave({k: np.asarray(v) for k, v in levels.items()}),
+        meta=ocp.args.JsonSave(meta)))
+    manager.wait_until_finished()
+
+
+def find_checkpoint(path: str | pathlib.Path) -> tuple[pathlib.Path, int]:
+    """(checkpoints directory, step) for a run directory, a checkpoints dir or one step dir."""
+    import orbax.checkpoint as ocp
+
+    p = pathlib.Path(path)
+    if not p.exists():
+        raise CheckpointError(f"no such run directory or checkpoint: {p}")
+    if not p.is_dir():
+        raise CheckpointError(f"{p} is not a run directory or checkpoint directory")
+    if ocp.utils.is_tmp_checkpoint(p):
+        raise CheckpointError(f"{p} is an unfinished checkpoint (its run stopped while writing "
+                              "it); use a finished one")
+    if p.name.isdigit() and (p / "meta").exists():
+        if not ocp.utils.is_checkpoint_finalized(p):
+            raise CheckpointError(f"{p} is an unfinished checkpoint")
+        return p.parent, int(p.name)
+    directory = p / "checkpoints" if (p / "checkpoints").is_dir() else p
+    steps = _finished_steps(directory)
+    if not steps:
+        where = f"{p} has no finished checkpoint" if (p / "config.json").exists() or (
+            p / "checkpoints").exists() else f"{p} is not a run directory or checkpoint"
+        raise CheckpointError(where)
+    return directory, steps[-1]
+
+
+def _finished_steps(directory: pathlib.Path) -> list[int]:
+    import orbax.checkpoint as ocp
+
+    if not directory.is_dir():
+        return []
+    steps = []
+    for child in directory.iterdir():
+        if child.is_dir() and child.name.isdigit() and ocp.utils.is_checkpoint_finalized(child):
+            steps.append(int(child.name))
+    return sorted(steps)
+
+
+def read_checkpoint(path: str | pathlib.Path) -> tuple[dict, dict, dict]:
+    """(params state dict, levels, metadata) of the checkpoint at `path` (see find_checkpoint)."""
+    import orbax.checkpoint as ocp
+
+    directory, step = find_checkpoint(path)
+    try:
+        manager = _manager(directory, read_only=True)
+        restored = manager.restore(step, args=ocp.args.Composite(
+            params=ocp.args.StandardRestore(), levels=ocp.args.StandardRestore(),
+            meta=ocp.args.JsonRestore()))
+        meta = dict(restored.meta)
+        if meta.get("format") != CHECKPOINT_FORMAT:
+            raise ValueError(f"unknown checkpoint format {meta.get('format')!r}")
+        return restored.params, dict(restored.levels), meta
+    except CheckpointError:
+        raise
+    except Exception as e:  # orbax raises many kinds on damaged files
+        reason = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise CheckpointError(f"cannot read checkpoint {directory / str(step)}: "
+                              f"{reason[:200]}") from None
+
+
+def _params_template(cfg: TrainConfig, observation_size: dict, action_size: int) -> tuple:
+    """Freshly initialised (normaliser, policy, value) with the run's shapes."""
+    from brax.training.acme import running_statistics, specs
+
+    net = make_ppo_network(cfg, observation_size, action_size)
+    k_policy, k_value = jax.random.split(jax.random.PRNGKey(0))
+    normalizer = running_statistics.init_state({
+        k: specs.Array(tuple(v)[-1:], jnp.dtype("float32")) for k, v in observation_size.items()
+        if not k.startswith(networks.PIXEL_PREFIX)})
+    return (normalizer, net.policy_network.init(k_policy), net.value_network.init(k_value))
+
+
+def make_ppo_network(cfg: TrainConfig, observation_size: dict, action_size: int) -> Any:
+    """The PPO networks of a config, with the normaliser if the config uses one."""
+    from brax.training import types
+    from brax.training.acme import running_statistics
+
+    normalize = (running_statistics.normalize if cfg.ppo.normalize_observations
+                 else types.identity_observation_preprocessor)
+    size = {k: tuple(v) for k, v in observation_size.items()}
+    return networks.network_factory(cfg.ppo)(size, action_size,
+                                             preprocess_observations_fn=normalize)
+
+
+def params_from_checkpoint(raw: dict, cfg: TrainConfig, meta: dict) -> tuple:
+    """Brax's (normaliser, policy, value) tuple from a checkpoint's params state dict."""
+    from flax import serialization
+
+    template = _params_template(cfg, meta["observation_size"], int(meta["action_size"]))
+    try:
+        params = serialization.from_state_dict(template, raw)
+        shapes_t = jax.tree_util.tree_map(np.shape, _numpy_tree(template))
+        shapes_p = jax.tree_util.tree_map(np.shape, _numpy_tree(params))
+        if shapes_t != shapes_p:
+            raise ValueError("parameter shapes differ from the network of its config")
+    except (ValueError, KeyError, TypeError) as e:
+        raise CheckpointError(f"checkpoint parameters do not fit the network: {e}") from None
+    return jax.tree_util.tree_map(jnp.asarray, params)
+
+
+def load_checkpoint_policy(path: str | pathlib.Path) -> tuple[evaluation.Policy, TrainConfig]:
+    """The deterministic policy and the TrainConfig stored with a checkpoint."""
+    from brax.training.agents.ppo import networks as ppo_networks
+
+    raw, _, meta = read_checkpoint(path)
+    try:
+        cfg = config_lib.from_dict(TrainConfig, meta["config"])
+    except (ValueError, TypeError, KeyError) as e:
+        raise CheckpointError(f"checkpoint config is unreadable: {e}") from None
+    params = params_from_checkpoint(raw, cfg, meta)
+    net = make_ppo_network(cfg, meta["observation_size"], int(meta["action_size"]))
+    make_policy = ppo_networks.make_inference_fn(net)
+    return evaluation.brax_policy(make_policy, params), cfg
+
+
+# --------------------------------------------------------------------------------------
+# Brax's evaluator, which we never run.
+
+
+class _IdleEvalEnv:
+    """A do-nothing batched env handed to Brax for its evaluator, which we never run.
+
+    Brax builds its evaluator even with run_evals=False, and the evaluator's constructor
+    resets `num_eval_envs` envs at once: with the real env that is a full compile of the
+    MJX reset (and memory for the batch) for nothing.
+    """
+
+    def __init__(self, observation_size: dict, action_size: int):
+        self._obs = observation_size
+        self.action_size = action_size
+        self.observation_size = observation_size
+        self.backend = "none"
+
+    def reset(self, rng: jax.Array) -> Any:
+        from brax.envs.base import State
+
+        batch = rng.shape[0]
+        zeros = jnp.zeros(batch)
+        return State(pipeline_state=None, obs={k: jnp.zeros((batch, *v)) for k, v in
+                                               self._obs.items()},
+                     reward=zeros, done=zeros, metrics={}, info={"steps": zeros})
+
+    def step(self, state: Any, action: jax.Array) -> Any:
+        return state
+
+
+# --------------------------------------------------------------------------------------
+# Logs: metrics.jsonl, TensorBoard, curve.png.
+
+_PER_EPISODE_SUMS = ("reward/", "sum_reward", "length", "success", "fall", "timeout",
+                     "nonfinite")
+_LOSSES = ("total_loss", "policy_loss", "v_loss", "entropy_loss", "kl_mean")
+
+
+def report_row(step: int, episode: dict, levels: dict | None, ev: dict | None,
+               sps: float, wall: float) -> dict:
+    """One metrics line from Brax's episode logger output, the levels and an evaluation."""
+    row: dict[str, Any] = {"step": int(step), "wall_s": round(wall, 3), "sps": round(sps, 1)}
+    for key, value in episode.items():
+        name = key.removeprefix("episode/")
+        if name.startswith(_PER_EPISODE_SUMS):
+            row[f"train/{name}"] = float(value)
+        elif name in _LOSSES:
+            row[f"loss/{name}"] = float(value)
+    length = float(episode.get("episode/length", 0.0))
+    if levels:
+        row["levels/difficulty"] = float(np.mean(levels["difficulty"]))
+        row["levels/guide"] = float(np.mean(levels["guide"]))
+        row["levels/perturb"] = float(np.mean(levels["perturb"]))
+    elif length > 0:  # from the finished episodes (level sums over their steps)
+        for name, key in (("difficulty", "difficulty"), ("guide", "guide_level"),
+                          ("perturb", "perturb_level")):
+            if f"episode/{key}" in episode:
+                row[f"levels/{name}"] = float(episode[f"episode/{key}"]) / length
+    if ev is not None:
+        row["eval/distance_pct"] = ev["distance_pct"]
+        row["eval/distance_pct_ci95"] = ev["distance_pct_ci95"]
+        row["eval/success_rate"] = ev["success_rate"]
+        row["eval/fall_rate"] = ev["fall_rate"]
+        row["eval/trials"] = ev["trials"]
+        row["eval/seconds"] = round(ev["seconds"], 3)
+    return row
+
+
+def plot_curve(rows: list[dict], path: pathlib.Path, title: str) -> None:
+    """Distance percentage (with its 95% CI) and episode reward against env steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_d, ax_r) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    ev = [r for r in rows if "eval/distance_pct" in r]
+    if ev:
+        steps = [r["step"] for r in ev]
+        ax_d.plot(steps, [r["eval/distance_pct"] for r in ev], "o-", color="tab:blue")
+        ax_d.fill_between(steps, [r["eval/distance_pct_ci95"][0] for r in ev],
+                          [r["eval/distance_pct_ci95"][1] for r in ev], color="tab:blue",
+                          alpha=0.2, label="95% CI")
+        ax_d.legend(loc="upper left")
+    ax_d.set_ylabel("distance travelled (% of path)")
+    ax_d.set_ylim(0, 100)
+    ax_d.grid(alpha=0.3)
+    tr = [r for r in rows if "train/sum_reward" in r]
+    if tr:
+        ax_r.plot([r["step"] for r in tr], [r["train/sum_reward"] for r in tr], "o-",
+                  color="tab:orange")
+    ax_r.set_ylabel("training episode reward")
+    ax_r.set_xlabel("environment steps")
+    ax_r.grid(alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
+    fig.savefig(tmp, dpi=100)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+class TensorBoard:
+    """TensorBoard scalars written synchronously (tensorboardX's SummaryWriter queues events
+    in a thread, so a killed run would lose its last reports)."""
+
+    def __init__(self, folder: pathlib.Path, purge_step: int | None = None):
+        from tensorboardX.event_file_writer import EventsWriter
+        from tensorboardX.proto.event_pb2 import Event, SessionLog
+
+        folder.mkdir(parents=True, exist_ok=True)
+        self._event = Event
+        self._writer = EventsWriter(str(folder / "events"), f".{os.getpid()}")
+        if purge_step is not None:  # TensorBoard drops older events from this step on
+            self._writer.write_event(Event(wall_time=time.time(), step=purge_step,
+                                           session_log=SessionLog(status=SessionLog.START)))
+            self._writer.flush()
+
+    def add(self, step: int, scalars: dict[str, float]) -> None:
+        """Write one step's scalars and flush them to disk."""
+        from tensorboardX.summary import scalar
+
+        for tag, value in scalars.items():
+            self._writer.write_event(self._event(wall_time=time.time(), step=int(step),
+                                                 summary=scalar(tag, float(value))))
+        self._writer.flush()
+
+    def close(self) -> None:
+        """Close the event file."""
+        self._writer.close()
+
+
+class RunLog:
+    """metrics.jsonl + TensorBoard + curve.png of one run."""
+
+    def __init__(self, run: RunDir, title: str, purge_after: int | None = None):
+        self.run = run
+        self.title = title
+        self.rows = read_metrics(run.metrics)
+        if purge_after is not None:  # a resume: drop what the stopped run wrote later
+            self.rows = [r for r in self.rows if r.get("step", 0) <= purge_after]
+            text = "".join(json.dumps(r) + "\n" for r in self.rows)
+            _write_atomic(run.metrics, text.encode())
+        self.tensorboard = TensorBoard(run.tensorboard,
+                                       None if purge_after is None else purge_after + 1)
+
+    def add(self, row: dict) -> None:
+        """Append one line (flushed), mirror it to TensorBoard, redraw the curve."""
+        self.rows.append(row)
+        with open(self.run.metrics, "a") as f:
+            f.write(json.dumps(row) + "\n")
+            f.flush()
+        self.tensorboard.add(row["step"], {k: v for k, v in row.items() if k != "step" and
+                                           isinstance(v, (int, float))})
+        plot_curve(self.rows, self.run.curve, self.title)
+
+    def close(self) -> None:
+        """Close TensorBoard's file."""
+        self.tensorboard.close()
+
+
+# --------------------------------------------------------------------------------------
+# Progress bar.
+
+
+class Progress:
+    """tqdm over environment steps with reward and distance percentage."""
+
+    def __init__(self, total: int, initial: int, desc: str, enabled: bool = True):
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=total, initial=initial, desc=desc, unit="step", unit_scale=True,
+                        dynamic_ncols=True, smoothing=0.2, disable=not enabled, file=sys.stderr)
+        self.reward = float("nan")
+        self.distance = float("nan")
+
+    def to(self, step: int) -> None:
+        """Move the bar to `step` env steps."""
+        if step > self.bar.n:
+            self.bar.update(step - self.bar.n)
+
+    def show(self, reward: float | None = None, distance: float | None = None) -> None:
+        """Update the bar's postfix."""
+        if reward is not None:
+            self.reward = reward
+        if distance is not None:
+            self.distance = distance
+        self.bar.set_postfix_str(f"reward {self.reward:.2f}, distance {self.distance:.1f}%",
+                                 refresh=False)
+
+    def write(self, line: str) -> None:
+        """A line above the bar."""
+        self.bar.write(line, file=sys.stderr)
+
+    def close(self) -> None:
+        """Close the bar."""
+        self.bar.close()
+
+
+# --------------------------------------------------------------------------------------
+# Training.
+
+
+def _initial_levels(cfg: TrainConfig, n: int) -> dict[str, np.ndarray]:
+    one = curriculum.initial_levels(cfg.env)
+    return {f.name: np.full(n, np.asarray(getattr(one, f.name)))
+            for f in dataclasses.fields(curriculum.Levels)}
+
+
+def prepare_run(run_dir: pathlib.Path, cfg: TrainConfig | None, resume: bool,
+                timesteps: int | None = None) -> tuple[TrainConfig, dict | None]:
+    """Check the run directory (before anything is written) and return (config, checkpoint).
+
+    New run: `run_dir` must not exist. Resume: it must hold config.json and a finished
+    checkpoint; the saved config is used (only `timesteps` may change it, to extend the run).
+    The checkpoint is returned as {"params", "levels", "meta", "step"}.
+    """
+    if not resume:
+        if run_dir.exists():
+            raise UsageError(f"run directory {run_dir} exists; pass --resume to continue it or "
+                             "choose another --run-dir")
+        assert cfg is not None
+        return cfg, None
+    if not run_dir.is_dir():
+        raise UsageError(f"nothing to resume: {run_dir} does not exist")
+    try:
+        saved = load_config(RunDir(run_dir).config)
+        raw, levels, meta = read_checkpoint(run_dir)
+    except CheckpointError as e:
+        raise UsageError(f"cannot resume: {e}") from None
+    if timesteps is not None:
+        saved = dataclasses.replace(saved, ppo=dataclasses.replace(saved.ppo,
+                                                                   num_timesteps=timesteps))
+    validate(saved)
+    params = params_from_checkpoint(raw, saved, meta)
+    return saved, {"params": params, "levels": levels, "meta": meta, "step": int(meta["step"])}
+
+
+def _resume_plan(cfg: TrainConfig, meta: dict) -> Plan:
+    """The saved run's epoch size, with as many epochs as the (maybe extended) total needs."""
+    per_epoch = int(meta["steps_per_epoch"])
+    epochs = max(int(meta["epochs"]), math.ceil(cfg.ppo.num_timesteps / per_epoch))
+    return Plan(int(meta["steps_per_training_step"]), per_epoch, epochs)
+
+
+def _replicate(x: Any, devices: Any) -> Any:
+    """`jax.device_put_replicated`: x stacked once per device, one slice on each.
+
+    The copy goes through an identity pmap so the arrays carry exactly the sharding that
+    Brax's pmapped epoch returns; otherwise its second call would compile again.
+    """
+    stacked = jax.tree_util.tree_map(
+        lambda a: np.stack([np.asarray(jnp.asarray(a))] * len(devices)), x)
+    return jax.pmap(lambda t: t, axis_name="i", devices=list(devices))(stacked)
+
+
+def _brax_compat() -> None:
+    """Brax 0.14.2 PPO calls jax.device_put_replicated, which jax 0.10 no longer exports."""
+    try:
+        jax.device_put_replicated  # noqa: B018
+    except AttributeError:
+        jax.device_put_replicated = _replicate
+
+
+class _Run:
+    """One call of Brax PPO and the callbacks that log, evaluate and checkpoint it."""
+
+    def __init__(self, cfg: TrainConfig, run: RunDir, checkpoint: dict | None,
+                 show_progress: bool, say: Callable[[str], None]):
+        from concurrent.futures import ThreadPoolExecutor
+
+        from brax.training.agents.ppo import networks as ppo_networks
+
+        from mjx_biped.env import make_env
+
+        self.cfg, self.run, self.checkpoint, self.say = cfg, run, checkpoint, say
+        self.offset = checkpoint["step"] if checkpoint else 0
+        self.plan = _resume_plan(cfg, checkpoint["meta"]) if checkpoint else make_plan(cfg)
+        self.env = make_env(cfg.env.terrain.kind, cfg.env)
+        self.obs_size = {k: tuple(v) for k, v in self.env.observation_size.items()}
+        self.evaluator = evaluation.Evaluator(evaluation.eval_env_for(cfg), cfg.eval_trials)
+        # Our own copy of the network for evaluation: its rollout is compiled in a thread
+        # while Brax compiles training, and eval.py's rollout is the very same program.
+        net = make_ppo_network(cfg, self.obs_size, self.env.action_size)
+        self.make_policy = ppo_networks.make_inference_fn(net)
+        self.pool = ThreadPoolExecutor(max_workers=1)
+        if self.plan.remaining_epochs(self.offset) > 0:
+            template = _params_template(cfg, self.obs_size, self.env.action_size)
+            self.pool.submit(self.evaluator.compile,
+                             evaluation.brax_policy(self.make_policy, template))
+        self.pending: Any = None  # the step-0 evaluation, running in the thread
+        self.captured: dict[str, np.ndarray] = {}
+        self.episode: dict[str, float] = {}
+        self.last_eval: dict | None = checkpoint["meta"].get("eval") if checkpoint else None
+        self.wall0 = float(checkpoint["meta"].get("wall_s", 0.0)) if checkpoint else 0.0
+        self.t0 = self.t_mark = time.perf_counter()
+        run.root.mkdir(parents=True, exist_ok=True)
+        if checkpoint is None or load_config(run.config) != cfg:  # new, or extended by resume
+            save_config(cfg, run.config)
+        self.manager = _manager(run.checkpoints)
+        self.log = RunLog(run, f"{cfg.env.terrain.kind} ({cfg.ablation})",
+                          purge_after=self.offset if checkpoint else None)
+        self.progress = Progress(self.plan.total, self.offset, cfg.env.terrain.kind,
+                                 enabled=show_progress)
+
+    # ---- Brax callbacks ------------------------------------------------------------------
+    def wrap_env_fn(self, env: Any, episode_length: int | None = None, action_repeat: int = 1,
+                    randomization_fn: Any = None) -> Any:
+        """Our auto-reset wrapper, plus level capture/restore; Brax's idle evaluator as is."""
+        from mjx_biped import wrappers
+
+        if isinstance(env, _IdleEvalEnv):
+            return env
+        restored = None
+        if self.checkpoint:
+            restored = curriculum.Levels(**{k: np.asarray(v)
+                                            for k, v in self.checkpoint["levels"].items()})
+        # The wrapper reports the levels on the last env step of every epoch.
+        return wrappers.wrap_for_training(
+            env, episode_length, action_repeat, randomization_fn, initial_levels=restored,
+            on_levels=self._receive_levels,
+            report_every=self.plan.steps_per_epoch // self.cfg.ppo.num_envs)
+
+    def _receive_levels(self, levels: curriculum.Levels) -> None:
+        self.captured = {f.name: np.asarray(getattr(levels, f.name))
+                         for f in dataclasses.fields(curriculum.Levels)}
+
+    def progress_fn(self, step: int, metrics: dict) -> None:
+        """Brax's episode logger calls this after every training step (keys "episode/...")."""
+        if any(k.startswith("episode/") for k in metrics):
+            self.episode = {k: float(v) for k, v in metrics.items()}
+            self.progress.to(self.offset + int(step))
+            self.progress.show(reward=self.episode.get("episode/sum_reward"))
+
+    def policy_params_fn(self, step: int, make_policy: Callable, params: Any) -> None:
+        """After each epoch (and before the first): evaluate, log, checkpoint."""
+        del make_policy  # ours is the same network (see __init__)
+        t_epoch = time.perf_counter() - self.t_mark
+        global_step = self.offset + int(step)
+        if step == 0:
+            if self.checkpoint:
+                self._record_resume(global_step, params)
+            else:  # evaluate the initial policy while Brax compiles its training epoch
+                policy = evaluation.brax_policy(self.make_policy, params)
+                self.pending = self.pool.submit(self._evaluate, policy)
+            self.t_mark = time.perf_counter()
+            return
+        if self.pending is not None:
+            self._report(0, {}, None, self.pending.result(), 0.0)
+            self.pending = None
+        ev = self.pool.submit(self._evaluate, evaluation.brax_policy(self.make_policy, params)
+                              ).result()
+        levels = self._levels()
+        row = self._report(global_step, self.episode, levels, ev,
+                           self.plan.steps_per_epoch / max(t_epoch, 1e-9))
+        store = levels if levels is not None else _initial_levels(self.cfg, self.cfg.ppo.num_envs)
+        save_checkpoint(self.manager, global_step, params, store,
+                        self._meta(global_step, params, ev, row["wall_s"], levels is not None,
+                                   len(store["difficulty"])))
+        self.t_mark = time.perf_counter()
+
+    # ---- pieces --------------------------------------------------------------------------
+    def _evaluate(self, policy: evaluation.Policy) -> dict:
+        start = time.perf_counter()
+        ev = evaluation.summarize(self.evaluator.run(policy, seed=self.cfg.seed))
+        ev.update(trials=self.cfg.eval_trials, seconds=time.perf_counter() - start)
+        return ev
+
+    def _levels(self) -> dict[str, np.ndarray] | None:
+        jax.effects_barrier()  # the host callbacks of the epoch that just ended have run
+        return dict(self.captured) if self.captured else None
+
+    def _report(self, step: int, episode: dict, levels: dict | None, ev: dict,
+                sps: float) -> dict:
+        wall = self.wall0 + time.perf_counter() - self.t0
+        row = report_row(step, episode, levels, ev, sps, wall)
+        self.log.add(row)
+        self.last_eval = ev
+        self.progress.to(step)
+        self.progress.show(distance=ev["distance_pct"])
+        self.progress.write(
+            f"step {step:>12,}  reward {_fmt(row.get('train/sum_reward'), '8.2f')}  length "
+            f"{_fmt(row.get('train/length'), '7.1f')}  fall {_fmt(row.get('train/fall'), '5.2f')}"
+            f"  eval distance {ev['distance_pct']:5.1f}% (success {ev['success_rate']:.2f})"
+            f"  {sps:,.0f} steps/s")
+        return row
+
+    def _meta(self, step: int, params: Any, ev: dict, wall: float, captured: bool,
+              n_levels: int) -> dict:
+        plan = self.plan
+        return {
+            "format": CHECKPOINT_FORMAT, "step": step, "time": _now(), "wall_s": wall,
+            "total_steps": plan.total, "epochs": plan.epochs,
+            "steps_per_epoch": plan.steps_per_epoch,
+            "steps_per_training_step": plan.steps_per_training_step,
+            "config": config_lib.to_dict(self.cfg), "observation_size": self.obs_size,
+            "action_size": self.env.action_size, "params_digest": params_digest(params),
+            "eval": {k: v for k, v in ev.items() if not k.startswith("per_trial")},
+            "curriculum_levels": {
+                "source": "captured" if captured else "initial", "num_envs": n_levels,
+                "note": "per-env Levels at the end of the epoch (envs are exchangeable)"},
+        }
+
+    def _record_resume(self, step: int, params: Any) -> None:
+        digest = params_digest(params)
+        saved = self.checkpoint["meta"]["params_digest"]
+        line = {"step": step, "time": _now(), "checkpoint_digest": saved,
+                "restored_digest": digest, "equal": digest == saved}
+        with open(self.run.resumes, "a") as f:
+            f.write(json.dumps(line) + "\n")
+
+    # ---- the call ------------------------------------------------------------------------
+    def __call__(self) -> dict:
+        from brax.training.agents.ppo import train as ppo
+
+        cfg, p, plan = self.cfg, self.cfg.ppo, self.plan
+        remaining = plan.remaining_epochs(self.offset)
+        self.say(f"run {self.run.root}: {plan.total:,} env steps = {plan.epochs} reports x "
+                 f"{plan.steps_per_epoch:,} ({p.num_envs} envs, unroll {p.unroll_length}, "
+                 f"batch {p.batch_size} x {p.num_minibatches} minibatches); "
+                 + (f"resuming at step {self.offset:,}, {remaining} reports to go"
+                    if self.checkpoint else "new run"))
+        _brax_compat()
+        try:
+            if remaining > 0:
+                ppo.train(
+                    environment=self.env, num_timesteps=remaining * plan.steps_per_epoch,
+                    wrap_env=True, wrap_env_fn=self.wrap_env_fn, num_envs=p.num_envs,
+                    episode_length=cfg.env.episode_steps, action_repeat=1,
+                    learning_rate=p.learning_rate, entropy_cost=p.entropy_cost,
+                    discounting=p.discounting, unroll_length=p.unroll_length,
+                    batch_size=p.batch_size, num_minibatches=p.num_minibatches,
+                    num_updates_per_batch=p.num_updates_per_batch,
+                    normalize_observations=p.normalize_observations,
+                    reward_scaling=p.reward_scaling, clipping_epsilon=p.clipping_epsilon,
+                    gae_lambda=p.gae_lambda, max_grad_norm=p.max_grad_norm,
+                    network_factory=networks.network_factory(p),
+                    # a resumed run draws fresh env and policy noise
+                    seed=(cfg.seed + self.offset) % (2**31 - 1),
+                    num_evals=remaining + 1,
+                    eval_env=_IdleEvalEnv(self.obs_size, self.env.action_size), num_eval_envs=1,
+                    log_training_metrics=True, run_evals=False,
+                    progress_fn=self.progress_fn, policy_params_fn=self.policy_params_fn,
+                    restore_params=self.checkpoint["params"] if self.checkpoint else None,
+                )
+            else:
+                self.say(f"run {self.run.root} is already complete ({self.offset:,} steps)")
+        finally:
+            self.pool.shutdown(wait=False, cancel_futures=True)
+            self.progress.close()
+            self.log.close()
+            self.manager.close()
+        steps = _finished_steps(self.run.checkpoints)
+        last = self.last_eval
+        summary = {"run_dir": str(self.run.root), "steps": steps[-1] if steps else 0,
+                   "total_steps": plan.total, "checkpoints": steps,
+                   "eval_distance_pct": None if last is None else last["distance_pct"],
+                   "eval_success_rate": None if last is None else last["success_rate"],
+                   "wall_s": time.perf_counter() - self.t0}
+        self.say(f"done: {summary['steps']:,} env steps in {summary['wall_s']:.0f} s; eval "
+                 "distance " + ("n/a" if last is None else f"{last['distance_pct']:.1f}%")
+                 + f"; checkpoints in {self.run.checkpoints}")
+        return summary
+
+
+def train(cfg: TrainConfig, run_dir: str | pathlib.Path, resume: bool = False,
+          checkpoint: dict | None = None, show_progress: bool = True,
+          log: Callable[[str], None] | None = None) -> dict:
+    """Train a new run, or continue one (resume), in `run_dir`; returns a summary dict.
+
+    `checkpoint` is what `prepare_run` returned (read here if resuming without it).
+    """
+    run = RunDir(pathlib.Path(run_dir))
+    if resume and checkpoint is None:
+        cfg, checkpoint = prepare_run(run.root, cfg, resume=True)
+    elif not resume:
+        prepare_run(run.root, cfg, resume=False)
+        checkpoint = None
+    validate(cfg)
+    say = log or (lambda line: print(line, file=sys.stderr, flush=True))
+    return _Run(cfg, run, checkpoint, show_progress, say)()
+
+
+def _fmt(value: float | None, spec: str) -> str:
+    return format(value, spec) if value is not None else format("n/a", spec.split(".")[0] + "s")
+
+
+def _now() -> str:
+    return datetime.datetime.now().isoformat(timespec="seconds")
+
+
+# --------------------------------------------------------------------------------------
+# The command line (train.py is a thin shell over this).
+
+HELP_EPILOG = """\
+configuration:
+  Every field of TrainConfig can be set as a dotted key=value, positional or with --set:
+    python train.py --terrain stairs ppo.learning_rate=1e-4 env.rewards.goal_w=0.5
+  Order of precedence (later wins): defaults, CPU profile, --ablation preset, key=value
+  overrides, then --num-envs / --timesteps / --seed.
+
+CPU and GPU:
+  With an accelerator the defaults are the full configuration (PPOConfig: 4096 envs,
+  100M steps). Without one (jax backend "cpu") a small profile is applied first:
+    {cpu}
+  It trains in minutes on a laptop, without the depth camera (it will not learn to walk
+  over terrain: that takes the GPU run).
+
+run directory (default runs/<terrain>-<timestamp>):
+  config.json, checkpoints/<step>/ (orbax), metrics.jsonl, tb/ (TensorBoard), curve.png.
+  --resume continues the latest finished checkpoint of --run-dir (or of the newest
+  runs/<terrain>-*): parameters and normaliser restored, step count continued toward the
+  same total (Brax PPO cannot restore Adam's state: it restarts). --timesteps may extend it.
+"""
+
+
+def build_parser(prog: str = "train.py") -> Any:
+    """The train.py argument parser."""
+    import argparse
+
+    parser = evaluation.argument_parser(
+        prog=prog, formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Train one biped walking policy with Brax PPO on MuJoCo MJX.",
+        epilog=HELP_EPILOG.format(cpu=" ".join(CPU_PROFILE)))
+    parser.add_argument("--terrain", choices=terrain.TERRAINS, default=None,
+                        help="terrain type to train on (required for a new run)")
+    parser.add_argument("--num-envs", type=int, default=None,
+                        help="parallel environments (ppo.num_envs)")
+    parser.add_argument("--timesteps", type=int, default=None,
+                        help="total environment steps (ppo.num_timesteps)")
+    parser.add_argument("--seed", type=int, default=None, help="random seed")
+    parser.add_argument("--run-dir", default=None,
+                        help="run directory (default: runs/<terrain>-<timestamp>)")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the run in --run-dir (or the newest runs/<terrain>-*)")
+    parser.add_argument("--ablation", default="full", metavar="NAME",
+                        help=f"curriculum preset: {', '.join(ABLATIONS)} (default: full)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        dest="set_overrides", help="a TrainConfig override (repeatable)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("overrides", nargs="*", metavar="KEY=VALUE",
+                        help="TrainConfig overrides, e.g. ppo.num_envs=64")
+    return parser
+
+
+def main(argv: list[str] | None = None, prog: str = "train.py") -> int:
+    """train.py: parse, check every input before writing anything, train."""
+    parser = build_parser(prog)
+    args = parser.parse_args(argv)
+    overrides = list(args.overrides) + list(args.set_overrides)
+    for item in overrides:
+        if "=" not in item:
+            parser.error(f"{item!r} is not a KEY=VALUE override (e.g. ppo.num_envs=64)")
+    for name, value in (("--num-envs", args.num_envs), ("--timesteps", args.timesteps)):
+        if value is not None and value <= 0:
+            parser.error(f"{name} must be > 0, got {value}")
+    if args.ablation not in ABLATIONS:
+        parser.error(f"unknown ablation {args.ablation!r}; valid: {', '.join(ABLATIONS)}")
+    try:
+        if args.resume:
+            if args.run_dir:
+                run_dir = pathlib.Path(args.run_dir)
+            elif args.terrain:
+                run_dir = latest_run_dir(args.terrain)
+                if run_dir is None:
+                    parser.error(f"nothing to resume: no runs/{args.terrain}-* directory")
+            else:
+                parser.error("--resume needs --run-dir (or --terrain to pick the newest run)")
+            changed = [n for n, v in (("--num-envs", args.num_envs), ("--seed", args.seed),
+                                      ("overrides", overrides or None)) if v is not None]
+            if changed or args.ablation != "full":
+                parser.error("--resume continues the saved config.json; drop "
+                             + ", ".join(changed + (["--ablation"] if args.ablation != "full"
+                                                    else []))
+                             + " (only --timesteps may extend the run)")
+            cfg, checkpoint = prepare_run(run_dir, None, resume=True, timesteps=args.timesteps)
+            if args.terrain and args.terrain != cfg.env.terrain.kind:
+                parser.error(f"--terrain {args.terrain} but {run_dir} trains "
+                             f"{cfg.env.terrain.kind}")
+        else:
+            if args.terrain is None:
+                parser.error("--terrain is required for a new run; choose from "
+                             + ", ".join(terrain.TERRAINS))
+            on_cpu = backend() == "cpu"
+            cfg = resolve_config(args.terrain, overrides, args.num_envs, args.timesteps,
+                                 args.seed, args.ablation, on_cpu=on_cpu)
+            run_dir = pathlib.Path(args.run_dir) if args.run_dir else default_run_dir(args.terrain)
+            prepare_run(run_dir, cfg, resume=False)
+            checkpoint = None
+            if on_cpu:
+                print(f"no accelerator (jax backend: cpu): small CPU configuration "
+                      f"({cfg.ppo.num_envs} envs, {cfg.ppo.num_timesteps:,} steps); "
+                      "see --help to change it", file=sys.stderr, flush=True)
+    except UsageError as e:
+        parser.error(str(e))
+    train(cfg, run_dir, resume=args.resume, checkpoint=checkpoint,
+          show_progress=not args.no_progress)
+    return 0

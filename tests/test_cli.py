@@ -1,0 +1,165 @@
+"""Bad input to train.py and eval.py: one line `prog: error: ...` naming what is valid,
+exit code 2, no traceback, nothing written.
+
+Most cases call the CLIs' `main` in-process (the same code path, without paying for a Python
+start and the imports each time); three run the real scripts in subprocesses.
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from mjx_biped import config as config_lib
+from mjx_biped import evaluation, render, training
+from mjx_biped.config import TrainConfig
+
+REPO = pathlib.Path(__file__).resolve().parent.parent
+
+
+def _fake_checkpoint(directory: pathlib.Path, step: int = 10) -> pathlib.Path:
+    manager = training._manager(directory)
+    meta = {"format": training.CHECKPOINT_FORMAT, "step": step,
+            "config": config_lib.to_dict(TrainConfig()), "observation_size": {"state": [51]},
+            "action_size": 12}
+    training.save_checkpoint(manager, step, {"w": np.ones(3, np.float32)},
+                             {"difficulty": np.ones(4, np.int32)}, meta)
+    manager.close()
+    return directory / f"{step:012d}"
+
+
+@pytest.fixture()
+def places(tmp_path: pathlib.Path) -> dict[str, pathlib.Path]:
+    """An existing run directory (config, no checkpoint), a corrupt one, an empty folder."""
+    existing = tmp_path / "existing"
+    (existing / "checkpoints").mkdir(parents=True)
+    training.save_config(TrainConfig(), existing / "config.json")
+    corrupt = tmp_path / "corrupt"
+    corrupt.mkdir()
+    training.save_config(TrainConfig(), corrupt / "config.json")
+    step = _fake_checkpoint(corrupt / "checkpoints")
+    for f in (step / "params").rglob("*"):
+        if f.is_file():
+            f.write_bytes(b"\x00not an array")
+    return {"tmp": tmp_path, "existing": existing, "corrupt": corrupt, "new": tmp_path / "new"}
+
+
+def _tree(root: pathlib.Path) -> list[tuple[str, int]]:
+    return sorted((str(p.relative_to(root)), p.stat().st_size) for p in root.rglob("*"))
+
+
+TRAIN_CASES = [
+    # (arguments, words the one-line message must contain)
+    (["--terrain", "moon"], ["invalid choice", "flat", "stairs"]),
+    (["--terrain", "flat", "--ablation", "sideways"], ["unknown ablation", "full", "no-stage-2"]),
+    (["--terrain", "flat", "--num-envs", "0"], ["--num-envs", "> 0"]),
+    (["--terrain", "flat", "--timesteps", "-5"], ["--timesteps", "> 0"]),
+    (["--terrain", "flat", "--num-envs", "48"], ["multiple of ppo.num_envs"]),
+    (["--terrain", "flat", "ppo.nope=1"], ["unknown config key", "num_envs"]),
+    (["--terrain", "flat", "--set", "ppo.num_envs=many"], ["ppo.num_envs", "int"]),
+    (["--terrain", "flat", "seed"], ["KEY=VALUE"]),
+    (["--terrain", "flat", "eval_difficulty=13"], ["eval_difficulty", "1..12"]),
+    (["--terrain", "flat", "--run-dir", "{existing}"], ["exists", "--resume"]),
+    (["--resume", "--run-dir", "{new}"], ["nothing to resume"]),
+    (["--resume", "--run-dir", "{existing}"], ["no finished checkpoint"]),
+    (["--resume", "--run-dir", "{corrupt}"], ["cannot read checkpoint"]),
+    (["--resume", "--run-dir", "{existing}", "--num-envs", "8"], ["--num-envs", "config.json"]),
+    (["--num-envs", "8"], ["--terrain is required", "flat"]),
+]
+
+EVAL_CASES = [
+    (["{corrupt}", "--difficulty", "0"], ["--difficulty", "1..12"]),
+    (["{corrupt}", "--difficulty", "13"], ["--difficulty", "1..12"]),
+    (["{corrupt}", "--difficulty", "ten"], ["--difficulty", "1..12"]),
+    (["{corrupt}", "--trials", "0"], ["--trials", "positive integer"]),
+    (["{corrupt}", "--trials", "-3"], ["--trials", "positive integer"]),
+    (["{corrupt}", "--perturb", "-5"], ["--perturb", ">= 0"]),
+    (["{new}"], ["no such run directory or checkpoint"]),
+    (["{existing}"], ["no finished checkpoint"]),
+    (["{corrupt}", "--json", "{tmp}/out.json"], ["cannot read checkpoint"]),
+    (["{corrupt}", "--json", "{tmp}/missing/out.json"], ["--json", "does not exist"]),
+]
+
+
+def _fill(args: list[str], places: dict) -> list[str]:
+    return [a.format(**{k: str(v) for k, v in places.items()}) for a in args]
+
+
+def _check_one_line(err: str, prog: str, words: list[str]) -> None:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith(f"{prog}: error: "), err
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    assert "Traceback" not in err
+
+
+@pytest.mark.parametrize("args,words", TRAIN_CASES, ids=lambda x: " ".join(x)[:40])
+def test_train_bad_input(args, words, places, capsys, monkeypatch) -> None:
+    monkeypatch.chdir(places["tmp"])  # a default runs/ folder would land here
+    before = _tree(places["tmp"])
+    with pytest.raises(SystemExit) as exit_info:
+        training.main(_fill(args, places))
+    assert exit_info.value.code == 2
+    _check_one_line(capsys.readouterr().err, "train.py", words)
+    assert _tree(places["tmp"]) == before  # nothing created or changed
+
+
+@pytest.mark.parametrize("args,words", EVAL_CASES, ids=lambda x: " ".join(x)[:40])
+def test_eval_bad_input(args, words, places, capsys) -> None:
+    before = _tree(places["tmp"])
+    with pytest.raises(SystemExit) as exit_info:
+        evaluation.main(_fill(args, places))
+    assert exit_info.value.code == 2
+    _check_one_line(capsys.readouterr().err, "eval.py", words)
+    assert _tree(places["tmp"]) == before
+
+
+@pytest.mark.parametrize("args,words", [
+    (["video", "{new}", "--out", "{tmp}/walk.mp4"], ["no such run directory"]),
+    (["video", "{corrupt}", "--out", "{tmp}/missing/walk.mp4"], ["does not exist"]),
+    (["video", "{corrupt}", "--out", "{tmp}/walk.mp4", "--difficulty", "99"], ["1..12"]),
+    (["pictures"], ["invalid choice", "video"]),
+])
+def test_render_bad_input(args, words, places, capsys) -> None:
+    before = _tree(places["tmp"])
+    with pytest.raises(SystemExit) as exit_info:
+        render.main(_fill(args, places))
+    assert exit_info.value.code == 2
+    prog = "python -m mjx_biped.render" + (" video" if args[0] == "video" else "")
+    _check_one_line(capsys.readouterr().err, prog, words)
+    assert _tree(places["tmp"]) == before
+
+
+@pytest.mark.parametrize("script,args,words", [
+    ("train.py", ["--terrain", "moon"], ["invalid choice", "gaps"]),
+    ("eval.py", ["{corrupt}", "--difficulty", "13"], ["1..12"]),
+    ("eval.py", ["{new}", "--trials", "5"], ["no such run directory"]),
+])
+def test_real_scripts_exit_2(script, args, words, places) -> None:
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    res = subprocess.run([sys.executable, script, *_fill(args, places)], cwd=REPO, env=env,
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2
+    _check_one_line(res.stderr, script, words)
+    assert res.stdout == ""  # not even mujoco's note about its optional Warp backend
+
+
+def test_help_explains_the_options(capsys) -> None:
+    with pytest.raises(SystemExit) as exit_info:
+        training.main(["--help"])
+    assert exit_info.value.code == 0
+    out = capsys.readouterr().out
+    for word in ("--terrain", "--num-envs", "--timesteps", "--seed", "--run-dir", "--resume",
+                 "--ablation", "--set", "key=value", "ppo.num_envs=32", "Brax PPO cannot"):
+        assert word in out, word
+    with pytest.raises(SystemExit):
+        evaluation.main(["--help"])
+    out = capsys.readouterr().out
+    for word in ("--difficulty", "--trials", "--perturb", "--seed", "--json", "--video", "95%"):
+        assert word in out, word

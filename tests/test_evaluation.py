@@ -1,0 +1,142 @@
+"""Evaluation: the distance metric measures progress along the path; summaries; checkpoints.
+
+A scripted zero-torque policy collapses where it spawns (near 0 % of the path); the same
+policy with the guide forces held on (guide level 1, a test-only setting) is carried along
+the path by the gantry, and the metric grows with the distance it covers. Both share one
+compiled rollout (the levels are data, not constants).
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mjx_biped import config as config_lib
+from mjx_biped import evaluation, terrain, training
+from mjx_biped.config import EnvConfig, TrainConfig
+from mjx_biped.evaluation import CheckpointError
+
+TIME_LIMIT = 3.0  # s: enough for the guided robot to cover a clear part of an 11 m path
+FAST = config_lib.with_overrides(EnvConfig(), ["depth.enabled=false"])
+
+
+def zero_policy(obs: dict, key: object) -> jnp.ndarray:
+    """Zero torque on every joint."""
+    return jnp.zeros(obs["state"].shape[:-1] + (12,))
+
+
+@pytest.fixture(scope="module")
+def flat_env() -> evaluation.BipedEnv:
+    """The evaluation layout (seven bends) of flat at d1, two samples, a 3 s limit."""
+    return evaluation.make_eval_env("flat", 1, FAST, n_variants=2, time_limit=TIME_LIMIT)
+
+
+def test_zero_policy_goes_nowhere_and_the_guide_carries_it(flat_env) -> None:
+    still = evaluation.evaluate(zero_policy, flat_env, trials=4, difficulty=1, seed=0)
+    guided = evaluation.evaluate(zero_policy, flat_env, trials=4, difficulty=1, seed=0,
+                                 guide=1.0)
+    assert evaluation.evaluator_for(flat_env, 4) is evaluation.evaluator_for(flat_env, 4)
+
+    assert still["distance_pct"] < 10.0
+    assert still["fall_rate"] == 1.0 and still["success_rate"] == 0.0
+    assert still["episode_steps"] < 120  # it collapses within a second
+    # Carried at up to the 1 m/s goal speed for 3 s along a path of about 11 m.
+    path = guided["path_length_m"]
+    assert 9.0 < path < 14.0
+    assert guided["fall_rate"] == 0.0 and guided["timeout_rate"] == 1.0
+    assert guided["episode_steps"] == TIME_LIMIT * 120
+    assert guided["distance_pct"] > still["distance_pct"] + 10.0
+    assert 1.5 < guided["distance_m"] < 3.2
+    assert guided["distance_pct"] == pytest.approx(100 * guided["distance_m"] / path, rel=0.05)
+
+    # Per trial: the percentage is the distance along the path over that sample's length.
+    t = guided["_trials"]
+    lengths = np.asarray(flat_env.tables.path_length)[0][t.variant]
+    assert np.allclose(t.distance_frac, t.distance / lengths, atol=1e-5)
+    assert guided["histogram"][int(guided["distance_pct"] // 10)] >= 1
+    # The first trials' poses are kept (30 per second) for videos.
+    assert t.poses.shape[0] == 3 and t.frames[0] == TIME_LIMIT * 120 // 4 + 1
+    assert t.poses[0, t.frames[0] - 1, 0] > t.poses[0, 0, 0] + 1.0  # moved ~2 m forward
+
+    again = evaluation.evaluate(zero_policy, flat_env, trials=4, difficulty=1, seed=0,
+                                guide=1.0)
+    assert again["distance_pct"] == guided["distance_pct"]  # deterministic for a seed
+    json.dumps(evaluation.public(guided))  # the JSON part serialises
+
+
+def test_summary_numbers() -> None:
+    fracs = np.array([0.0, 0.5, 1.0, 0.25])
+    trials = evaluation.Trials(
+        distance_frac=fracs, distance=fracs * 20, success=np.array([0, 0, 1, 0], bool),
+        fall=np.array([1, 1, 0, 0], bool), timeout=np.array([0, 0, 0, 1], bool),
+        nonfinite=np.zeros(4, bool), steps=np.array([10, 20, 30, 40]), variant=np.zeros(4, int),
+        poses=np.zeros((3, 2, 19)), frames=np.ones(3, int))
+    s = evaluation.summarize(trials)
+    assert s["distance_pct"] == pytest.approx(43.75)
+    half = 1.96 * np.std(100 * fracs, ddof=1) / 2
+    assert s["distance_pct_ci95"] == pytest.approx([43.75 - half, 43.75 + half])
+    assert (s["success_rate"], s["fall_rate"], s["timeout_rate"]) == (0.25, 0.5, 0.25)
+    assert s["histogram"] == [1, 0, 1, 0, 0, 1, 0, 0, 0, 1]
+    assert s["histogram_text"] == "0% |█ █  █   █| 100%"
+    assert s["distance_m"] == pytest.approx(8.75)
+    assert evaluation.histogram(np.array([100.0, 99.9, 0.0, 10.0])) == [1, 1] + [0] * 7 + [2]
+
+
+def test_eval_env_layout_and_time_limit() -> None:
+    env = evaluation.make_eval_env("stairs", 12, FAST, n_variants=2)
+    assert env.cfg.terrain.layout == "eval" and env.grid.tile_shape == terrain.tile_shape("eval")
+    assert list(np.asarray(env.tables.levels)) == [12]
+    longest = float(np.max(env.grid.path_length))
+    train = terrain.build_grid("stairs", 1, 2, 0, layout="train", levels=[12])
+    assert longest > 2.4 * float(np.max(train.path_length))  # seven flights instead of two
+    assert env.cfg.termination.time_limit == pytest.approx(longest / 1.0 * 2 + 5)
+    assert evaluation.time_limit_for(20.0, 1.0) == 45.0
+    for bad in (0, 13, 2.5):
+        with pytest.raises(ValueError, match="1..12"):
+            evaluation.check_difficulty(bad)
+    with pytest.raises(ValueError, match="trials"):
+        evaluation.evaluate(zero_policy, env, trials=0)
+    with pytest.raises(ValueError, match="not in this env"):
+        evaluation.Evaluator(env, 1).levels(10, 0.0, 0.0)
+
+
+def _fake_checkpoint(directory: pathlib.Path, step: int = 10) -> pathlib.Path:
+    """A finished orbax checkpoint in our layout (tiny made-up parameters)."""
+    manager = training._manager(directory)
+    meta = {"format": training.CHECKPOINT_FORMAT, "step": step,
+            "config": config_lib.to_dict(TrainConfig()), "observation_size": {"state": [51]},
+            "action_size": 12}
+    training.save_checkpoint(manager, step, {"w": np.ones(3, np.float32)},
+                             {"difficulty": np.ones(4, np.int32)}, meta)
+    manager.close()
+    return directory / f"{step:012d}"
+
+
+def test_load_policy_rejects_missing_unfinished_and_corrupt(tmp_path: pathlib.Path) -> None:
+    with pytest.raises(CheckpointError, match="no such run directory"):
+        evaluation.load_policy(str(tmp_path / "nope"))
+
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    training.save_config(TrainConfig(), run / "config.json")
+    with pytest.raises(CheckpointError, match="no finished checkpoint"):
+        evaluation.load_policy(str(run))
+    unfinished = run / "checkpoints" / "000000000020.orbax-checkpoint-tmp-1234"
+    unfinished.mkdir()
+    with pytest.raises(CheckpointError, match="no finished checkpoint"):
+        evaluation.load_policy(str(run))  # a killed save is never taken for a checkpoint
+    with pytest.raises(CheckpointError, match="unfinished"):
+        evaluation.load_policy(str(unfinished))
+
+    step_dir = _fake_checkpoint(run / "checkpoints")
+    with pytest.raises(CheckpointError, match="do not fit the network"):
+        evaluation.load_policy(str(run))  # readable, but not this config's network
+    for f in (step_dir / "params").rglob("*"):
+        if f.is_file():
+            f.write_bytes(b"garbage")
+    with pytest.raises(CheckpointError, match="cannot read checkpoint"):
+        evaluation.load_policy(str(step_dir))

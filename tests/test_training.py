@@ -1,0 +1,276 @@
+"""Training end to end on the CPU: a tiny train.py run killed after its first checkpoint and
+resumed, the run directory it leaves, eval.py on it; plan/config/network units.
+
+The real runs happen in subprocesses (a SIGKILL needs one). Brax's training epoch holds
+host callbacks, so JAX cannot cache its compilation on disk: each train.py process compiles
+it (~30-60 s here). One killed-and-resumed run therefore serves the smoke, resume and eval
+tests. A persistent compilation cache shared by the subprocesses saves the evaluation's
+compile in the resumed run and in eval.py.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import signal
+import struct
+import subprocess
+import sys
+import time
+
+import imageio.v2 as imageio
+import jax
+import jax.numpy as jnp
+import matplotlib.image
+import numpy as np
+import pytest
+from brax.training.acme import running_statistics, specs
+
+from mjx_biped import config as config_lib
+from mjx_biped import networks, rewards, training
+from mjx_biped.config import PPOConfig, TrainConfig
+
+REPO = pathlib.Path(__file__).resolve().parent.parent
+# subprocess from a process that has JAX threads: fork+exec at once, which is safe
+pytestmark = pytest.mark.filterwarnings("ignore:os.fork.. was called:RuntimeWarning")
+# 4 envs, 40 env steps per PPO update round, 50 rounds per report: 3 reports of 2000 steps.
+TIMESTEPS = 6000
+PER_EPOCH = 2000
+TINY = [
+    "ppo.num_envs=4", "ppo.batch_size=4", "ppo.num_minibatches=2", "ppo.unroll_length=5",
+    "ppo.num_updates_per_batch=2", "ppo.policy_hidden=16,16", "ppo.value_hidden=16,16",
+    "num_evals=4", "env.terrain.n_levels=2", "env.terrain.n_variants=2",
+    "env.termination.time_limit=0.5", "env.depth.enabled=false",
+    "eval_variants=2", "eval_trials=2", "eval_time_limit=2",
+]
+TRAIN = [sys.executable, "train.py", "--terrain", "flat", "--timesteps", str(TIMESTEPS),
+         "--no-progress", *TINY]
+
+
+def _env(cache: pathlib.Path) -> dict:
+    # LLVM optimisation off: a third less compile time; these tiny runs barely execute.
+    return {**os.environ, "JAX_PLATFORMS": "cpu", "JAX_COMPILATION_CACHE_DIR": str(cache),
+            "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+            "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "-1",
+            "XLA_FLAGS": (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0"
+                          ).strip()}
+
+
+def _metrics(run: pathlib.Path) -> list[dict]:
+    return [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+
+
+def _tb_scalars(folder: pathlib.Path) -> list[tuple[str, int, float]]:
+    """(tag, step, value) of every scalar in the TFRecord event files under `folder`."""
+    from tensorboardX.proto import event_pb2
+
+    out = []
+    for path in sorted(folder.glob("events.out.tfevents.*")):
+        data = path.read_bytes()
+        pos = 0
+        while pos + 12 <= len(data):
+            (length,) = struct.unpack("<Q", data[pos:pos + 8])
+            record = data[pos + 12:pos + 12 + length]
+            pos += 12 + length + 4
+            event = event_pb2.Event.FromString(record)
+            for value in event.summary.value:
+                out.append((value.tag, int(event.step), float(value.simple_value)))
+    return out
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
+    return tmp_path_factory.mktemp("jax_cache")
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory: pytest.TempPathFactory, cache: pathlib.Path) -> dict:
+    """train.py killed (SIGKILL) right after its first checkpoint, then --resume'd to the end."""
+    root = tmp_path_factory.mktemp("train")
+    run_dir = root / "flat-run"
+    log = open(root / "first.log", "w")
+    proc = subprocess.Popen([*TRAIN, "--run-dir", str(run_dir)], cwd=REPO, env=_env(cache),
+                            stdout=log, stderr=subprocess.STDOUT)
+    deadline = time.time() + 600
+    steps: list[int] = []
+    while time.time() < deadline and proc.poll() is None:
+        steps = training._finished_steps(run_dir / "checkpoints")
+        if steps:
+            break
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    log.close()
+    assert steps, (root / "first.log").read_text()[-3000:]
+    killed = {"steps": training._finished_steps(run_dir / "checkpoints"),
+              "rows": _metrics(run_dir), "returncode": proc.returncode}
+    resumed = subprocess.run([*TRAIN[:2], "--resume", "--run-dir", str(run_dir), "--no-progress"],
+                             cwd=REPO, env=_env(cache), capture_output=True, text=True,
+                             timeout=600)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    return {"dir": run_dir, "killed": killed, "resumed": resumed}
+
+
+def test_smoke_run_directory(run: dict) -> None:
+    """config.json, orbax checkpoints, metrics.jsonl, TensorBoard and curve.png, with numbers."""
+    d = run["dir"]
+    expected = training.resolve_config("flat", TINY, timesteps=TIMESTEPS, on_cpu=True)
+    assert training.load_config(d / "config.json") == expected
+    assert expected.ppo.num_envs == 4 and expected.env.terrain.n_levels == 2
+
+    assert training._finished_steps(d / "checkpoints") == [2000, 4000, 6000]
+    assert not list((d / "checkpoints").glob("*tmp*"))
+
+    rows = _metrics(d)
+    assert [r["step"] for r in rows] == [0, 2000, 4000, 6000]
+    for r in rows:
+        assert 0.0 <= r["eval/distance_pct"] <= 100.0
+        lo, hi = r["eval/distance_pct_ci95"]
+        assert lo <= r["eval/distance_pct"] <= hi
+        assert r["eval/trials"] == 2
+    for r in rows[1:]:
+        for term in rewards.REWARD_TERMS:
+            assert np.isfinite(r[f"train/reward/{term}"])
+        # 0.5 s episodes of 60 control steps, guided (no falls), no success in 0.5 s
+        assert r["train/length"] == pytest.approx(60.0)
+        assert r["train/timeout"] == pytest.approx(1.0)
+        assert r["train/fall"] == pytest.approx(0.0) and r["train/success"] == pytest.approx(0.0)
+        assert r["train/sum_reward"] > 0
+        assert r["levels/difficulty"] == 1.0 and r["levels/guide"] == 1.0
+        assert r["levels/perturb"] == 50.0
+        assert r["sps"] > 0
+        assert np.isfinite(r["loss/policy_loss"]) and np.isfinite(r["loss/v_loss"])
+
+    image = matplotlib.image.imread(d / "curve.png")
+    assert image.shape[:2] == (600, 700)  # 7 x 6 in at 100 dpi
+    assert float(image[..., :3].std()) > 0.05  # not a blank canvas
+
+    scalars = _tb_scalars(d / "tb")
+    dist = {step: v for tag, step, v in scalars if tag == "eval/distance_pct"}
+    assert set(dist) == {0, 2000, 4000, 6000}
+    assert dist[6000] == pytest.approx(rows[-1]["eval/distance_pct"], rel=1e-5, abs=1e-6)
+    assert {"train/sum_reward", "train/reward/goal", "levels/difficulty", "sps"} <= {
+        tag for tag, _, _ in scalars}
+
+
+def test_kill_and_resume_continues(run: dict) -> None:
+    """After a SIGKILL: the step count continues from the checkpoint, params restored exactly."""
+    d, killed = run["dir"], run["killed"]
+    assert killed["returncode"] == -signal.SIGKILL
+    last = killed["steps"][-1]
+    assert 2000 <= last < TIMESTEPS  # killed mid-run, after at least one checkpoint
+    assert f"resuming at step {last:,}" in run["resumed"].stderr
+
+    resumes = [json.loads(x) for x in (d / "resumes.jsonl").read_text().splitlines()]
+    assert len(resumes) == 1 and resumes[0]["step"] == last
+    raw, levels, meta = training.read_checkpoint(d / "checkpoints" / f"{last:012d}")
+    assert meta["step"] == last and meta["total_steps"] == TIMESTEPS
+    cfg = training.load_config(d / "config.json")
+    ours = training.params_digest(training.params_from_checkpoint(raw, cfg, meta))
+    assert resumes[0]["restored_digest"] == ours == meta["params_digest"]
+    assert resumes[0]["equal"] is True
+
+    # Metrics continue from the checkpoint: each report once, in order, to the same total.
+    steps = [r["step"] for r in _metrics(d)]
+    assert steps == sorted(set(steps)) and steps[-1] == TIMESTEPS
+    assert steps[steps.index(last) + 1] == last + PER_EPOCH
+    assert max(r["wall_s"] for r in _metrics(d)) >= meta["wall_s"]
+
+    # The checkpoint's curriculum slot holds every env's levels, reported by the wrapper.
+    assert meta["curriculum_levels"]["source"] == "captured"
+    assert meta["curriculum_levels"]["num_envs"] == 4
+    assert set(levels) == {"difficulty", "guide", "perturb", "stage", "streak"}
+    assert np.asarray(levels["difficulty"]).tolist() == [1, 1, 1, 1]
+    assert np.allclose(levels["guide"], 1.0) and np.allclose(levels["perturb"], 50.0)
+
+
+def test_eval_cli_on_the_checkpoint(run: dict, cache: pathlib.Path,
+                                    tmp_path: pathlib.Path) -> None:
+    """eval.py prints the distance percentage and writes the JSON and an MP4."""
+    out_json, out_mp4 = tmp_path / "result.json", tmp_path / "walk.mp4"
+    env = {k: v for k, v in _env(cache).items() if k != "MUJOCO_GL"}
+    res = subprocess.run([sys.executable, "eval.py", str(run["dir"]), "--trials", "2",
+                          "--json", str(out_json), "--video", str(out_mp4)],
+                         cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    result = json.loads(out_json.read_text())
+    assert result["step"] == TIMESTEPS and result["trials"] == 2
+    assert result["difficulty"] == 10 and result["layout"] == "eval" and result["perturb"] == 0
+    assert 0.0 <= result["distance_pct"] <= 100.0
+    assert sum(result["histogram"]) == 2
+    assert np.mean(result["per_trial_distance_pct"]) == pytest.approx(result["distance_pct"],
+                                                                       abs=1e-3)
+    assert f"distance: {result['distance_pct']:.1f}% of the path" in res.stdout
+    assert "histogram: 0% |" in res.stdout
+
+    frames = imageio.mimread(out_mp4, memtest=False)
+    assert len(frames) >= 4 and frames[0].shape == (360, 640, 3)
+    assert float(np.std(frames[0])) > 1.0  # the scene, not a black frame
+
+
+def test_load_policy_of_a_step_directory(run: dict) -> None:
+    """A single checkpoint directory loads: the run's config and a deterministic policy."""
+    policy, cfg = training.load_checkpoint_policy(run["dir"] / "checkpoints" / "000000002000")
+    assert cfg == training.load_config(run["dir"] / "config.json")
+    obs = {"state": jnp.zeros((3, 51))}
+    action = policy(obs, jax.random.PRNGKey(0))
+    assert action.shape == (3, 12)
+    assert np.all(np.abs(np.asarray(action)) <= 1.0)
+    assert np.allclose(action, policy(obs, jax.random.PRNGKey(1)))  # deterministic
+
+
+# ---- units ------------------------------------------------------------------------------
+
+
+def test_plan_matches_brax_arithmetic() -> None:
+    """Env steps per update round, per report and in total, as ppo.train computes them."""
+    cfg = TrainConfig()
+    plan = training.make_plan(cfg)
+    assert plan.steps_per_training_step == 256 * 20 * 32 == 163_840
+    assert plan.epochs == 19
+    assert plan.steps_per_epoch == 33 * 163_840  # ceil(1e8 / (19 * 163840)) = 33
+    assert plan.total == 19 * 33 * 163_840 >= cfg.ppo.num_timesteps
+    small = config_lib.with_overrides(cfg, TINY + [f"ppo.num_timesteps={TIMESTEPS}"])
+    plan = training.make_plan(small)
+    assert (plan.steps_per_training_step, plan.steps_per_epoch, plan.epochs) == (40, 2000, 3)
+    assert plan.remaining_epochs(2000) == 2 and plan.remaining_epochs(6000) == 0
+
+
+def test_resolve_config_layers() -> None:
+    """CPU profile only on CPU; preset, then overrides, then flags, later winning."""
+    gpu = training.resolve_config("stairs", on_cpu=False)
+    assert gpu.ppo == PPOConfig() and gpu.env.terrain.kind == "stairs"
+    cpu = training.resolve_config("stairs", on_cpu=True)
+    assert (cpu.ppo.num_envs, cpu.ppo.num_timesteps, cpu.eval_trials) == (32, 300_000, 16)
+    cfg = training.resolve_config("gaps", ["ppo.num_envs=64", "env.curriculum.stage3=true"],
+                                  num_envs=16, seed=3, ablation="no-stage-2", on_cpu=True)
+    assert cfg.ppo.num_envs == 16 and cfg.seed == 3 and cfg.ablation == "no-stage-2"
+    assert cfg.env.curriculum.stage2 is False  # from the preset
+    assert cfg.env.curriculum.stage3 is True  # the override beats the preset
+    with pytest.raises(training.UsageError, match="multiple of ppo.num_envs"):
+        training.resolve_config("flat", num_envs=48, on_cpu=True)  # 32 * 8 = 256 % 48
+
+
+def test_network_factory_state_mlp_and_pixel_cnn() -> None:
+    """An MLP on the normalised state; with a "pixels/" key, a CNN on it beside the state."""
+    factory = networks.network_factory(PPOConfig(policy_hidden=(8,), value_hidden=(8,)))
+    norm = running_statistics.init_state({"state": specs.Array((51,), jnp.float32)})
+    obs = {"state": jnp.ones((3, 51)), "pixels/depth": jnp.full((3, 48, 48, 1), 0.5)}
+    shapes = {"state": (51,), "pixels/depth": (48, 48, 1)}
+    for size in ({"state": (51,)}, shapes):
+        net = factory(size, 12, preprocess_observations_fn=running_statistics.normalize)
+        key = jax.random.PRNGKey(0)
+        p, v = net.policy_network.init(key), net.value_network.init(key)
+        logits = net.policy_network.apply(norm, p, obs)
+        value = net.value_network.apply(norm, v, obs)
+        assert logits.shape == (3, 24) and value.shape == (3,)  # loc and scale per joint
+        convs = [k for k in jax.tree_util.tree_flatten_with_path(p)[0]
+                 if "Conv" in jax.tree_util.keystr(k[0])]
+        assert bool(convs) == ("pixels/depth" in size)
+        if "pixels/depth" in size:  # the image changes the output: the CNN reads it
+            blank = {**obs, "pixels/depth": jnp.zeros_like(obs["pixels/depth"])}
+            other = net.policy_network.apply(norm, p, blank)
+            assert float(jnp.max(jnp.abs(other - logits))) > 1e-6
+    with pytest.raises(ValueError, match="activation"):
+        networks.network_factory(PPOConfig(activation="nope"))
