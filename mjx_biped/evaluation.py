@@ -448,7 +448,8 @@ def argument_parser(**kwargs: Any) -> Any:
     return OneLineErrors(**kwargs)
 
 
-def _arg_difficulty(text: str) -> int:
+def arg_difficulty(text: str) -> int:
+    """argparse type: a difficulty 1..12."""
     import argparse
 
     try:
@@ -458,7 +459,8 @@ def _arg_difficulty(text: str) -> int:
             f"must be an integer in {MIN_DIFFICULTY}..{MAX_DIFFICULTY}, got {text!r}") from None
 
 
-def _arg_trials(text: str) -> int:
+def arg_positive_int(text: str) -> int:
+    """argparse type: an integer > 0."""
     import argparse
 
     try:
@@ -470,7 +472,8 @@ def _arg_trials(text: str) -> int:
     return value
 
 
-def _arg_newtons(text: str) -> float:
+def arg_newtons(text: str) -> float:
+    """argparse type: a finite force >= 0 (N)."""
     import argparse
 
     try:
@@ -492,12 +495,12 @@ def build_parser(prog: str = "eval.py") -> Any:
         epilog=EVAL_EPILOG)
     parser.add_argument("path", metavar="RUN_DIR_OR_CHECKPOINT",
                         help="a run directory (its latest checkpoint) or a checkpoint directory")
-    parser.add_argument("--difficulty", type=_arg_difficulty, default=DEFAULT_DIFFICULTY,
+    parser.add_argument("--difficulty", type=arg_difficulty, default=DEFAULT_DIFFICULTY,
                         help=f"terrain difficulty {MIN_DIFFICULTY}..{MAX_DIFFICULTY} "
                              f"(default {DEFAULT_DIFFICULTY}; the paper also uses 1, 8, 12)")
-    parser.add_argument("--trials", type=_arg_trials, default=DEFAULT_TRIALS,
+    parser.add_argument("--trials", type=arg_positive_int, default=DEFAULT_TRIALS,
                         help=f"episodes, run in parallel (default {DEFAULT_TRIALS})")
-    parser.add_argument("--perturb", type=_arg_newtons, default=0.0, metavar="NEWTONS",
+    parser.add_argument("--perturb", type=arg_newtons, default=0.0, metavar="NEWTONS",
                         help="perturbation magnitude p: pushes on the base, each of the 6 DOF "
                              "from U(-p, p) (default 0; the paper's test uses 1000)")
     parser.add_argument("--seed", type=int, default=0, help="random seed of the trials")

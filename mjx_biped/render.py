@@ -232,44 +232,15 @@ def build_parser() -> argparse.ArgumentParser:
     video = sub.add_parser("video", help="an MP4 of a few evaluation rollouts")
     video.add_argument("path", help="run directory or checkpoint")
     video.add_argument("--out", required=True, help="MP4 file to write")
-    video.add_argument("--difficulty", type=_difficulty, default=evaluation.DEFAULT_DIFFICULTY,
+    video.add_argument("--difficulty", type=evaluation.arg_difficulty, default=evaluation.DEFAULT_DIFFICULTY,
                        help="terrain difficulty 1..12 (default 10)")
-    video.add_argument("--trials", type=_positive, default=evaluation.RECORD_TRIALS,
+    video.add_argument("--trials", type=evaluation.arg_positive_int, default=evaluation.RECORD_TRIALS,
                        help=f"rollouts (at most {evaluation.RECORD_TRIALS} are drawn)")
-    video.add_argument("--perturb", type=_non_negative, default=0.0,
+    video.add_argument("--perturb", type=evaluation.arg_newtons, default=0.0,
                        help="perturbation magnitude p in N (default 0)")
     video.add_argument("--seed", type=int, default=0)
     video.set_defaults(run=_video, parser=video)
     return parser
-
-
-def _difficulty(text: str) -> int:
-    try:
-        return evaluation.check_difficulty(int(text))
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"must be an integer in {terrain.MIN_DIFFICULTY}..{terrain.MAX_DIFFICULTY}, "
-            f"got {text!r}") from None
-
-
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
-    return value
-
-
-def _non_negative(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = -1.0
-    if not value >= 0:
-        raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text!r}")
-    return value
 
 
 def main(argv: list[str] | None = None) -> int:
