@@ -48,7 +48,7 @@ import numpy as np
 
 from mjx_biped import config as config_lib
 from mjx_biped import curriculum, evaluation, networks, presets, terrain
-from mjx_biped.config import TrainConfig
+from mjx_biped.config import CurriculumStage, TrainConfig
 from mjx_biped.evaluation import CheckpointError
 
 CHECKPOINT_FORMAT = "mjx_biped/ppo-checkpoint/1"
@@ -465,9 +465,13 @@ def report_row(step: int, episode: dict, levels: dict | None, ev: dict | None,
             row[f"loss/{name}"] = float(value)
     length = float(episode.get("episode/length", 0.0))
     if levels:
-        row["levels/difficulty"] = float(np.mean(levels["difficulty"]))
-        row["levels/guide"] = float(np.mean(levels["guide"]))
-        row["levels/perturb"] = float(np.mean(levels["perturb"]))
+        for name in ("difficulty", "guide", "perturb"):
+            row[f"levels/{name}"] = float(np.mean(levels[name]))
+            row[f"levels/{name}_std"] = float(np.std(levels[name]))
+        if "stage" in levels:
+            stage = np.asarray(levels["stage"])
+            for st in CurriculumStage:
+                row[f"levels/stage_{st.name.lower()}"] = float(np.mean(stage == int(st)))
     elif length > 0:  # from the finished episodes (level sums over their steps)
         for name, key in (("difficulty", "difficulty"), ("guide", "guide_level"),
                           ("perturb", "perturb_level")):
@@ -481,6 +485,19 @@ def report_row(step: int, episode: dict, levels: dict | None, ev: dict | None,
         row["eval/trials"] = ev["trials"]
         row["eval/seconds"] = round(ev["seconds"], 3)
     return row
+
+
+def stage_marks(rows: list[dict]) -> dict[str, int]:
+    """Steps at which stage 1 and stage 2 completed: the first report where fewer than half
+    of the envs were still in that stage or an earlier one."""
+    marks: dict[str, int] = {}
+    for label, stages in (("stage 1 done", ("terrain",)), ("stage 2 done", ("terrain", "guide"))):
+        for r in rows:
+            keys = [f"levels/stage_{s}" for s in stages]
+            if all(k in r for k in keys) and sum(r[k] for k in keys) < 0.5:
+                marks[label] = int(r["step"])
+                break
+    return marks
 
 
 def plot_curve(rows: list[dict], path: pathlib.Path, title: str) -> None:
@@ -506,6 +523,11 @@ def plot_curve(rows: list[dict], path: pathlib.Path, title: str) -> None:
     if tr:
         ax_r.plot([r["step"] for r in tr], [r["train/sum_reward"] for r in tr], "o-",
                   color="tab:orange")
+    for (label, step), color in zip(stage_marks(rows).items(), ("tab:green", "tab:red")):
+        for ax in (ax_d, ax_r):
+            ax.axvline(step, color=color, linestyle="--", linewidth=1)
+        ax_d.annotate(label, (step, 95), color=color, fontsize=8, ha="left", va="top",
+                      xytext=(3, 0), textcoords="offset points")
     ax_r.set_ylabel("training episode reward")
     ax_r.set_xlabel("environment steps")
     ax_r.grid(alpha=0.3)

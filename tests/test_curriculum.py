@@ -157,3 +157,25 @@ def test_unknown_preset_and_inconsistent_configs_raise():
     cfg = dataclasses.replace(CFG, perturb=dataclasses.replace(CFG.perturb, initial_magnitude=-1.0))
     with pytest.raises(ValueError, match="magnitudes must be >= 0"):
         curriculum.validate(cfg)
+
+
+def test_levels_logged_per_stage_and_stage_marks():
+    from mjx_biped import training
+
+    levels = {"difficulty": np.array([10, 10, 4, 2]), "guide": np.array([0.65, 1.0, 1.0, 1.0]),
+              "perturb": np.full(4, 50.0), "stage": np.array([G, G, T, T]),
+              "streak": np.zeros(4, np.int32)}
+    row = training.report_row(100, {}, levels, None, sps=1.0, wall=1.0)
+    assert row["levels/difficulty"] == pytest.approx(6.5)
+    assert row["levels/difficulty_std"] == pytest.approx(np.std([10, 10, 4, 2]))
+    assert row["levels/stage_terrain"] == 0.5 and row["levels/stage_guide"] == 0.5
+    assert row["levels/stage_perturb"] == 0.0 and row["levels/stage_done"] == 0.0
+    rows = [
+        {"step": 0, "levels/stage_terrain": 1.0, "levels/stage_guide": 0.0},
+        {"step": 10, "levels/stage_terrain": 0.5, "levels/stage_guide": 0.5},
+        {"step": 20, "levels/stage_terrain": 0.25, "levels/stage_guide": 0.5},
+        {"step": 30, "levels/stage_terrain": 0.0, "levels/stage_guide": 0.4},
+    ]
+    # stage 1 is done once fewer than half remain in it; stage 2 once fewer than half in 1 or 2
+    assert training.stage_marks(rows) == {"stage 1 done": 20, "stage 2 done": 30}
+    assert training.stage_marks(rows[:2]) == {}
