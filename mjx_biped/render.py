@@ -1,11 +1,13 @@
-"""Pictures with MuJoCo's own renderer: rollout videos (terrain and depth pictures come later).
+"""Pictures with MuJoCo's own renderer: rollout videos and terrain previews.
 
     python -m mjx_biped.render video RUN_DIR_OR_CHECKPOINT --out walk.mp4 [--difficulty 10]
+    python -m mjx_biped.render terrain --terrain stairs --difficulty 10 -o stairs.png
+    python -m mjx_biped.render terrains -o docs/terrains.png   # all five at d1 and d10
 
 Rendering needs an OpenGL context. With MUJOCO_GL naming a backend (egl, osmesa, glfw)
-MuJoCo's choice is used. Otherwise (unset on a machine without a display, or "disable", as
-CI sets it for the tests) a headless context is made here: EGL if libEGL is installed
-(Mesa's software EGL works without a GPU), else OSMesa.
+MuJoCo's choice is used. Otherwise (unset on a machine without a display, or "disable") a
+headless context is made here: EGL if libEGL is installed (Mesa's software EGL works without
+a GPU), else OSMesa.
 
 The env's own model holds the whole terrain grid in one heightfield (tens of millions of
 cells), far too much to draw; each rollout is drawn in a model with only the tile its
@@ -200,6 +202,144 @@ def video_of_trials(env: BipedEnv, trials: evaluation.Trials, path: str | pathli
 
 
 # --------------------------------------------------------------------------------------
+# Terrain previews.
+
+
+def _overview_camera(spawn: np.ndarray, ahead: float) -> mujoco.MjvCamera:
+    """A free camera behind and above the spawn, looking `ahead` m down the path."""
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    yaw = float(spawn[2])
+    cam.lookat[:] = [spawn[0] + ahead * np.cos(yaw), spawn[1] + ahead * np.sin(yaw), 0.0]
+    # MuJoCo's azimuth is the direction the camera looks: along the path, a little from the side.
+    cam.distance, cam.azimuth, cam.elevation = 2.0 * ahead, np.degrees(yaw) + 25.0, -35.0
+    return cam
+
+
+def terrain_view(kind: str, difficulty: int, seed: int = 0, layout: str = "train",
+                 width: int = WIDTH, height: int = HEIGHT) -> tuple[np.ndarray, Any]:
+    """An RGB view of one terrain sample with the robot standing at its start, and the grid."""
+    from mjx_biped import config as config_lib
+    from mjx_biped.env import make_env
+    import jax
+
+    cfg = config_lib.with_overrides(config_lib.EnvConfig(), ["depth.enabled=false"])
+    env = make_env(kind, cfg, n_levels=1, n_variants=1, levels=(difficulty,), seed=seed,
+                   layout=layout)
+    qpos = np.asarray(jax.jit(env.reset)(jax.random.PRNGKey(seed)).pipeline_state.qpos)
+    model = tile_model(env, 0, 0)
+    data = mujoco.MjData(model)
+    data.qpos[:] = qpos
+    mujoco.mj_kinematics(model, data)
+    mujoco.mj_camlight(model, data)
+    spawn = np.asarray(env.grid.spawn[0, 0])
+    cam = _overview_camera(spawn, ahead=3.0)
+    renderer = make_renderer(model, width, height)
+    try:
+        renderer.update_scene(data, camera=cam)
+        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+        renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+        frame = renderer.render().copy()
+    finally:
+        renderer.close()
+    return frame, env.grid
+
+
+def _heightmap(ax: Any, grid: Any) -> None:
+    """Top-down heights of a one-tile grid with its path centreline."""
+    nx, ny = grid.heights.shape
+    ext = (0, (nx - 1) * grid.cell, 0, (ny - 1) * grid.cell)
+    im = ax.imshow(grid.heights.T, origin="lower", extent=ext, cmap="terrain", vmin=-1.0,
+                   vmax=max(0.5, float(grid.heights.max())))
+    n = int(grid.path_n[0, 0])
+    ax.plot(grid.path[0, 0, :n, 0], grid.path[0, 0, :n, 1], "r-", linewidth=0.8)
+    ix, iy = np.nonzero(grid.heights > terrain.PIT_DEPTH)  # crop to where there is surface
+    ax.set_xlim(max(ix.min() - 10, 0) * grid.cell, min(ix.max() + 10, nx - 1) * grid.cell)
+    ax.set_ylim(max(iy.min() - 10, 0) * grid.cell, min(iy.max() + 10, ny - 1) * grid.cell)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    return im
+
+
+def _save_figure(fig: Any, out: pathlib.Path) -> None:
+    import matplotlib.pyplot as plt
+
+    tmp = out.with_name(f".{out.stem}.tmp-{os.getpid()}{out.suffix}")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, out)
+
+
+def terrain_picture(kind: str, difficulty: int, out: str | pathlib.Path, seed: int = 0,
+                    layout: str = "train") -> pathlib.Path:
+    """A PNG: the rendered view (robot at the start) beside the top-down heightmap."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    frame, grid = terrain_view(kind, difficulty, seed, layout)
+    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 3.6), gridspec_kw={"width_ratios": [1, 1.3]})
+    a.imshow(frame)
+    a.axis("off")
+    im = _heightmap(b, grid)
+    fig.colorbar(im, ax=b, label="height (m)", fraction=0.03)
+    fig.suptitle(f"{kind}, d{difficulty} ({layout} layout, seed {seed}): "
+                 f"path {float(grid.path_length[0, 0]):.1f} m")
+    fig.tight_layout()
+    out = pathlib.Path(out)
+    _save_figure(fig, out)
+    return out
+
+
+def terrains_grid(out: str | pathlib.Path, difficulties: tuple[int, int] = (1, 10),
+                  seed: int = 0) -> pathlib.Path:
+    """A PNG like the paper's terrain figure: every type at two difficulties."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    kinds = terrain.TERRAINS
+    size = (3.2 * len(kinds), 2.2 * len(difficulties) + 0.4)
+    fig, axes = plt.subplots(len(difficulties), len(kinds), figsize=size)
+    for j, kind in enumerate(kinds):
+        for i, d in enumerate(difficulties):
+            frame, _ = terrain_view(kind, d, seed, width=480, height=300)
+            ax = axes[i, j]
+            ax.imshow(frame)
+            ax.set_title(f"{kind} d{d}: {_size_label(kind, d)}", fontsize=9)
+            ax.axis("off")
+    fig.tight_layout()
+    out = pathlib.Path(out)
+    _save_figure(fig, out)
+    return out
+
+
+def _size_label(kind: str, d: int) -> str:
+    if kind == "flat":
+        return f"{terrain.flat_curve_deg(d):.0f} deg, {terrain.flat_path_width(d):.2f} m wide"
+    unit = {"gaps": "gap", "hurdles": "high", "stairs": "risers", "steps": "apart"}[kind]
+    return f"{100 * terrain.artifact_size(kind, d):.1f} cm {unit}"
+
+
+def _terrain(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    out = pathlib.Path(args.out)
+    if not out.parent.is_dir():
+        parser.error(f"output folder {out.parent} does not exist")
+    try:
+        if args.command == "terrains":
+            terrains_grid(out, seed=args.seed)
+        else:
+            terrain_picture(args.terrain, args.difficulty, out, args.seed, args.layout)
+    except RenderError as e:
+        print(f"{parser.prog}: error: {e}", file=sys.stderr)
+        return 1
+    print(f"picture: {out}")
+    return 0
+
+
+# --------------------------------------------------------------------------------------
 # Command line.
 
 
@@ -232,14 +372,28 @@ def build_parser() -> argparse.ArgumentParser:
     video = sub.add_parser("video", help="an MP4 of a few evaluation rollouts")
     video.add_argument("path", help="run directory or checkpoint")
     video.add_argument("--out", required=True, help="MP4 file to write")
-    video.add_argument("--difficulty", type=evaluation.arg_difficulty, default=evaluation.DEFAULT_DIFFICULTY,
+    video.add_argument("--difficulty", type=evaluation.arg_difficulty,
+                       default=evaluation.DEFAULT_DIFFICULTY,
                        help="terrain difficulty 1..12 (default 10)")
-    video.add_argument("--trials", type=evaluation.arg_positive_int, default=evaluation.RECORD_TRIALS,
+    video.add_argument("--trials", type=evaluation.arg_positive_int,
+                       default=evaluation.RECORD_TRIALS,
                        help=f"rollouts (at most {evaluation.RECORD_TRIALS} are drawn)")
     video.add_argument("--perturb", type=evaluation.arg_newtons, default=0.0,
                        help="perturbation magnitude p in N (default 0)")
     video.add_argument("--seed", type=int, default=0)
     video.set_defaults(run=_video, parser=video)
+    one = sub.add_parser("terrain", help="one terrain sample: rendered view + heightmap")
+    one.add_argument("--terrain", choices=terrain.TERRAINS, required=True)
+    one.add_argument("--difficulty", type=evaluation.arg_difficulty, default=10,
+                     help="1..12 (default 10)")
+    one.add_argument("--layout", choices=terrain.LAYOUTS, default="train")
+    one.add_argument("--seed", type=int, default=0)
+    one.add_argument("-o", "--out", required=True, help="PNG file to write")
+    one.set_defaults(run=_terrain, parser=one)
+    every = sub.add_parser("terrains", help="all five types at d1 and d10 (docs/terrains.png)")
+    every.add_argument("--seed", type=int, default=0)
+    every.add_argument("-o", "--out", required=True, help="PNG file to write")
+    every.set_defaults(run=_terrain, parser=every)
     return parser
 
 
