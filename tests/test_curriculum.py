@@ -179,3 +179,36 @@ def test_levels_logged_per_stage_and_stage_marks():
     # stage 1 is done once fewer than half remain in it; stage 2 once fewer than half in 1 or 2
     assert training.stage_marks(rows) == {"stage 1 done": 20, "stage 2 done": 30}
     assert training.stage_marks(rows[:2]) == {}
+
+
+def test_env_rollout_with_always_successful_episodes_climbs_every_stage():
+    """Through the training wrapper: each step teleports every base past its path end, so
+    every episode succeeds; the respawned envs climb stage 1 -> 2 -> 3 -> done in order."""
+    from mjx_biped import config as config_lib
+    from mjx_biped import make_env, wrappers
+
+    cfg = config_lib.with_overrides(EnvConfig(), [
+        "depth.enabled=false", "curriculum.max_difficulty=2", "curriculum.perturb_steps=2"])
+    env = make_env("flat", cfg, n_levels=2, n_variants=1)
+    benv = wrappers.wrap_for_training(env)
+    ends = env.tables.path[:, :, -1]  # (L, V, 2) the last point of each tile's path
+
+    def body(state, _):
+        info = state.info["env"]
+        xy = ends[info.row, info.variant] + 0.05
+        qpos = state.pipeline_state.qpos.at[:, :2].set(xy)
+        state = state.replace(pipeline_state=state.pipeline_state.replace(qpos=qpos))
+        state = benv.step(state, jnp.zeros((2, env.action_size)))
+        lv = state.info["env"].levels
+        return state, (lv.stage, lv.difficulty, lv.guide, lv.perturb, state.metrics["success"])
+
+    state = jax.jit(benv.reset)(jax.random.split(jax.random.PRNGKey(0), 2))
+    _, (stage, d, f, p, success) = jax.jit(
+        lambda s: jax.lax.scan(body, s, None, length=36))(state)
+    stage, d, f, p = (np.asarray(x)[:, 0] for x in (stage, d, f, p))
+    assert np.all(np.asarray(success) == 1.0)
+    assert np.all(np.diff(stage) >= 0)  # never back
+    # 1 terrain advance, 7 guide decays (0.65^7 < 0.05), 2 perturbation steps; 3 episodes each
+    assert list(np.flatnonzero(np.diff(stage)) + 1) == [2, 23, 29]
+    assert stage[-1] == D and d[-1] == 2 and f[-1] == 0.0 and p[-1] == pytest.approx(1000.0)
+    assert p[24] == pytest.approx(50.0) and p[27] == pytest.approx(525.0)
