@@ -212,3 +212,26 @@ def test_env_rollout_with_always_successful_episodes_climbs_every_stage():
     assert list(np.flatnonzero(np.diff(stage)) + 1) == [2, 23, 29]
     assert stage[-1] == D and d[-1] == 2 and f[-1] == 0.0 and p[-1] == pytest.approx(1000.0)
     assert p[24] == pytest.approx(50.0) and p[27] == pytest.approx(525.0)
+
+
+def test_restored_levels_start_every_env_where_it_was():
+    """What --resume does: the wrapper resets each env at its checkpointed levels."""
+    from mjx_biped import config as config_lib
+    from mjx_biped import make_env, wrappers
+
+    cfg = config_lib.with_overrides(EnvConfig(), ["depth.enabled=false"])
+    env = make_env("gaps", cfg, n_levels=3, n_variants=1)
+    saved = curriculum.Levels(difficulty=np.array([3, 1], np.int32),
+                              guide=np.array([0.3, 1.0], np.float32),
+                              perturb=np.array([50.0, 145.0], np.float32),
+                              stage=np.array([G, P], np.int32), streak=np.array([2, 0], np.int32))
+    benv = wrappers.wrap_for_training(env, initial_levels=saved)
+    state = jax.jit(benv.reset)(jax.random.split(jax.random.PRNGKey(0), 2))
+    lv = state.info["env"].levels
+    assert np.asarray(lv.difficulty).tolist() == [3, 1]
+    assert np.allclose(lv.guide, [0.3, 1.0]) and np.allclose(lv.perturb, [50.0, 145.0])
+    assert np.asarray(lv.stage).tolist() == [G, P] and np.asarray(lv.streak).tolist() == [2, 0]
+    # each env is on a tile of its own difficulty
+    assert np.asarray(state.info["env"].row).tolist() == [2, 0]
+    with pytest.raises(ValueError, match="levels are for 2 envs, the batch has 3"):
+        benv.reset(jax.random.split(jax.random.PRNGKey(0), 3))
