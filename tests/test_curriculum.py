@@ -235,3 +235,31 @@ def test_restored_levels_start_every_env_where_it_was():
     assert np.asarray(state.info["env"].row).tolist() == [2, 0]
     with pytest.raises(ValueError, match="levels are for 2 envs, the batch has 3"):
         benv.reset(jax.random.split(jax.random.PRNGKey(0), 3))
+
+
+def test_global_mode_through_the_wrapper_moves_every_env_together():
+    """Global mode: only env 0 succeeds; with global_fraction 0.5 its streak (half of the
+    batch) advances both envs, including env 1 that never reached its path end."""
+    from mjx_biped import config as config_lib
+    from mjx_biped import make_env, wrappers
+
+    cfg = config_lib.with_overrides(EnvConfig(), [
+        "depth.enabled=false", "curriculum.mode=global", "curriculum.global_fraction=0.5"])
+    env = make_env("flat", cfg, n_levels=3, n_variants=1)
+    benv = wrappers.wrap_for_training(env)
+    ends = env.tables.path[:, :, -1]
+
+    def body(state, _):
+        info = state.info["env"]
+        xy = ends[info.row, info.variant] + 0.05
+        qpos = state.pipeline_state.qpos
+        qpos = qpos.at[0, :2].set(xy[0])  # only env 0 is put past its path end
+        state = state.replace(pipeline_state=state.pipeline_state.replace(qpos=qpos))
+        state = benv.step(state, jnp.zeros((2, env.action_size)))
+        return state, state.info["env"].levels.difficulty
+
+    state = jax.jit(benv.reset)(jax.random.split(jax.random.PRNGKey(0), 2))
+    _, d = jax.jit(lambda s: jax.lax.scan(body, s, None, length=4))(state)
+    d = np.asarray(d)
+    assert d[:2].tolist() == [[1, 1], [1, 1]]  # two successes of env 0: not yet
+    assert d[2].tolist() == [2, 2]  # the third: both advance together
