@@ -130,8 +130,12 @@ class AutoResetEnv(Env):
                          lambda lv: None, env_info.levels)
         out = nstate.replace(pipeline_state=pipeline_state, obs=obs, info=info)
         if self.env.cfg.depth.enabled:
-            out = jax.lax.cond(clock[0] % self.env.depth_every == 0, self._render_all,
-                               lambda st: self._render_respawned(st, done), out)
+            # Off-tick, render only if some env respawned (the budgeted gather still costs
+            # `respawn_budget` images, the whole batch when it is small).
+            out = jax.lax.cond(
+                clock[0] % self.env.depth_every == 0, self._render_all,
+                lambda st: jax.lax.cond(jnp.any(done), lambda x: self._render_respawned(x, done),
+                                        lambda x: x, st), out)
         return out
 
     # Depth images on a batch-wide 20 Hz clock: every env is rendered on the same steps, and
