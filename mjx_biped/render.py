@@ -39,7 +39,6 @@ WIDTH, HEIGHT = 640, 360
 HFIELD_STRIDE = 2  # draw every 2nd heightfield sample (4 cm): 4x fewer cells to rasterise
 CLIP_SECONDS = 10.0  # at most this much of each rollout goes into a video
 _NAMED_BACKENDS = ("egl", "osmesa", "glx", "glfw", "enable", "enabled", "on", "true", "1")
-_DISABLED = ("disable", "disabled", "off", "false", "0")
 
 
 class RenderError(RuntimeError):

@@ -13,6 +13,7 @@ reaching the end. Everything else is the default config, depth camera included.
 
 from __future__ import annotations
 
+import pathlib
 from collections.abc import Callable
 
 import jax
@@ -165,3 +166,19 @@ def rollout(env: BipedEnv) -> Callable:
 def start(reset_at: Callable) -> State:
     """A fresh episode at d1, full guide, no perturbation."""
     return reset_at(jax.random.PRNGKey(0), make_levels(1, guide=1.0, perturb=0.0))
+
+
+def fake_checkpoint(directory: pathlib.Path, step: int = 10) -> pathlib.Path:
+    """A finished orbax checkpoint in our layout (tiny made-up parameters)."""
+    from mjx_biped import config as config_lib
+    from mjx_biped import training
+    from mjx_biped.config import TrainConfig
+
+    manager = training._manager(directory)
+    meta = {"format": training.CHECKPOINT_FORMAT, "step": step,
+            "config": config_lib.to_dict(TrainConfig()), "observation_size": {"state": [51]},
+            "action_size": 12}
+    training.save_checkpoint(manager, step, {"w": np.ones(3, np.float32)},
+                             {"difficulty": np.ones(4, np.int32)}, meta)
+    manager.close()
+    return directory / f"{step:012d}"

@@ -18,19 +18,11 @@ import pytest
 from mjx_biped import config as config_lib
 from mjx_biped import evaluation, render, training
 from mjx_biped.config import TrainConfig
+from conftest import fake_checkpoint
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 
 
-def _fake_checkpoint(directory: pathlib.Path, step: int = 10) -> pathlib.Path:
-    manager = training._manager(directory)
-    meta = {"format": training.CHECKPOINT_FORMAT, "step": step,
-            "config": config_lib.to_dict(TrainConfig()), "observation_size": {"state": [51]},
-            "action_size": 12}
-    training.save_checkpoint(manager, step, {"w": np.ones(3, np.float32)},
-                             {"difficulty": np.ones(4, np.int32)}, meta)
-    manager.close()
-    return directory / f"{step:012d}"
 
 
 @pytest.fixture()
@@ -42,7 +34,7 @@ def places(tmp_path: pathlib.Path) -> dict[str, pathlib.Path]:
     corrupt = tmp_path / "corrupt"
     corrupt.mkdir()
     training.save_config(TrainConfig(), corrupt / "config.json")
-    step = _fake_checkpoint(corrupt / "checkpoints")
+    step = fake_checkpoint(corrupt / "checkpoints")
     for f in (step / "params").rglob("*"):
         if f.is_file():
             f.write_bytes(b"\x00not an array")

@@ -19,6 +19,7 @@ from mjx_biped import config as config_lib
 from mjx_biped import evaluation, terrain, training
 from mjx_biped.config import EnvConfig, TrainConfig
 from mjx_biped.evaluation import CheckpointError
+from conftest import fake_checkpoint
 
 TIME_LIMIT = 3.0  # s: enough for the guided robot to cover a clear part of an 11 m path
 FAST = config_lib.with_overrides(EnvConfig(), ["depth.enabled=false"])
@@ -104,16 +105,6 @@ def test_eval_env_layout_and_time_limit() -> None:
         evaluation.Evaluator(env, 1).levels(10, 0.0, 0.0)
 
 
-def _fake_checkpoint(directory: pathlib.Path, step: int = 10) -> pathlib.Path:
-    """A finished orbax checkpoint in our layout (tiny made-up parameters)."""
-    manager = training._manager(directory)
-    meta = {"format": training.CHECKPOINT_FORMAT, "step": step,
-            "config": config_lib.to_dict(TrainConfig()), "observation_size": {"state": [51]},
-            "action_size": 12}
-    training.save_checkpoint(manager, step, {"w": np.ones(3, np.float32)},
-                             {"difficulty": np.ones(4, np.int32)}, meta)
-    manager.close()
-    return directory / f"{step:012d}"
 
 
 def test_load_policy_rejects_missing_unfinished_and_corrupt(tmp_path: pathlib.Path) -> None:
@@ -132,7 +123,7 @@ def test_load_policy_rejects_missing_unfinished_and_corrupt(tmp_path: pathlib.Pa
     with pytest.raises(CheckpointError, match="unfinished"):
         evaluation.load_policy(str(unfinished))
 
-    step_dir = _fake_checkpoint(run / "checkpoints")
+    step_dir = fake_checkpoint(run / "checkpoints")
     with pytest.raises(CheckpointError, match="do not fit the network"):
         evaluation.load_policy(str(run))  # readable, but not this config's network
     for f in (step_dir / "params").rglob("*"):
