@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import statistics
 import subprocess
@@ -110,6 +111,9 @@ def bench_humanoid(batch: int, n_steps: int, repeats: int, random: bool) -> dict
 
 
 def _commit() -> str:
+    # The device machine gets a copy of the tree without .git: the caller passes the commit.
+    if os.environ.get("MJX_BIPED_COMMIT"):
+        return os.environ["MJX_BIPED_COMMIT"]
     try:
         return subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], text=True).strip()
     except (OSError, subprocess.CalledProcessError):
@@ -173,9 +177,11 @@ def main(argv: list[str] | None = None) -> int:
                      f"{r['ratio_per_substep']:.2f} per substep" if "ratio_per_substep" in r else ""),
                   flush=True)
         rows.extend(group)
-    if args.json:
-        with open(args.json, "w") as f:
-            json.dump({"meta": meta, "rows": rows}, f, indent=2)
+        if args.json:  # after every batch size, so a run cut short keeps what it measured
+            tmp = f"{args.json}.tmp"
+            with open(tmp, "w") as f:
+                json.dump({"meta": meta, "rows": rows}, f, indent=2)
+            os.replace(tmp, args.json)
     return 0
 
 

@@ -178,6 +178,7 @@ class CurriculumConfig:
     guide_decay: float = 0.65  # f <- f * guide_decay per advance in stage 2
     guide_threshold: float = 0.05  # below this f becomes 0 and stage 2 ends
     continuous_decay: float = 0.0  # >0: f <- f * this every episode in stage 2, success or not
+    hold_guide: bool = False  # stage 2 keeps f at guide.initial_level (never decays, never ends)
     perturb_end: float = 1000.0  # N, p at the end of stage 3 (it starts at perturb.initial_magnitude)
     perturb_steps: int = 10  # linear advances from the initial magnitude to perturb_end
 
@@ -237,7 +238,7 @@ class TrainConfig:
     num_evals: int = 20  # progress reports (and checkpoints) over the run, the first at step 0
     eval_trials: int = 128  # trials per periodic evaluation (eval.py defaults to 500)
     eval_difficulty: int = 10
-    guide_always_on: bool = False  # hold the guide at full strength throughout (a test switch)
+    time_budget_s: float = 0.0  # s of wall-clock for this call (compile included); 0 = none
     ablation: str = "full"  # the curriculum preset this run trains with (train.py --ablation)
     eval_variants: int = 16  # random terrain samples in the evaluation grid (trials spread over them)
     eval_time_limit: float = 0.0  # s per evaluation episode; 0 = from the longest evaluation path

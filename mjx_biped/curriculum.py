@@ -115,7 +115,8 @@ def advance(cfg: EnvConfig, levels: Levels) -> Levels:
     d_next = jnp.minimum(levels.difficulty + 1, c.max_difficulty)
     s_terrain = jnp.where(d_next >= c.max_difficulty, _after_terrain(c), int(CurriculumStage.TERRAIN))
     # Stage 2: decay the guide (per advance unless the decay is continuous).
-    f_next = levels.guide * (1.0 if c.continuous_decay > 0 else c.guide_decay)
+    # (hold_guide: the guide-held baseline of the first learning result keeps f where it is.)
+    f_next = levels.guide * (1.0 if c.continuous_decay > 0 or c.hold_guide else c.guide_decay)
     f_done = f_next < c.guide_threshold
     f_next = jnp.where(f_done, 0.0, f_next)
     s_guide = jnp.where(f_done, _after_guide(c), int(CurriculumStage.GUIDE))
@@ -144,7 +145,7 @@ def _continuous(cfg: EnvConfig, levels: Levels, episodes: jax.Array | float = 1.
     `episodes`: how many episodes' worth of decay to apply (fractional in the global mode).
     """
     c = cfg.curriculum
-    if c.continuous_decay <= 0:
+    if c.continuous_decay <= 0 or c.hold_guide:
         return levels
     in_guide = levels.stage == CurriculumStage.GUIDE
     f = levels.guide * c.continuous_decay ** episodes

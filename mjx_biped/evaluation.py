@@ -485,6 +485,19 @@ def arg_newtons(text: str) -> float:
     return value
 
 
+def arg_guide_level(text: str) -> float:
+    """argparse type: a guide level in 0..1."""
+    import argparse
+
+    try:
+        value = float(text)
+    except ValueError:
+        value = -1.0
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be a guide level in 0..1, got {text!r}")
+    return value
+
+
 def build_parser(prog: str = "eval.py") -> Any:
     """The eval.py argument parser."""
     import argparse
@@ -503,6 +516,9 @@ def build_parser(prog: str = "eval.py") -> Any:
     parser.add_argument("--perturb", type=arg_newtons, default=0.0, metavar="NEWTONS",
                         help="perturbation magnitude p: pushes on the base, each of the 6 DOF "
                              "from U(-p, p) (default 0; the paper's test uses 1000)")
+    parser.add_argument("--guide", type=arg_guide_level, default=0.0, metavar="LEVEL",
+                        help="guide force level f in 0..1 held during the trials (default 0: "
+                             "the paper's evaluation; 1 = the full guide of training)")
     parser.add_argument("--seed", type=int, default=0, help="random seed of the trials")
     parser.add_argument("--json", metavar="OUT.json", default=None,
                         help="also write the result (and per-trial values) as JSON")
@@ -542,7 +558,7 @@ def main(argv: list[str] | None = None, prog: str = "eval.py") -> int:
           f"trials, time limit {env.cfg.termination.time_limit:.0f} s", file=sys.stderr,
           flush=True)
     result = evaluate(policy, env, trials=args.trials, difficulty=args.difficulty,
-                      perturb=args.perturb, seed=args.seed)
+                      perturb=args.perturb, seed=args.seed, guide=args.guide)
     print(format_summary(result), flush=True)
     if args.json:
         out = pathlib.Path(args.json)

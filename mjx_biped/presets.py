@@ -30,6 +30,9 @@ PRESETS: dict[str, dict[str, dict]] = {
     "no-link": {"curriculum": {"stage3": False}, "gait": {"link": False}},
     # Perturbation 1000 N throughout.
     "perturb-large": {"curriculum": {"stage3": False}, "perturb": {"initial_magnitude": 1000.0}},
+    # Not a paper row: the guide held at full strength all run (terrain curriculum, no
+    # stage 3), the first learning result's baseline (does PPO learn with help at all?).
+    "guide-held": {"curriculum": {"hold_guide": True, "stage3": False}},
 }
 ABLATIONS = tuple(PRESETS)
 

@@ -136,6 +136,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     for key, value in positive.items():
         if value <= 0:
             raise UsageError(f"{key} must be > 0, got {value}")
+    if not (cfg.time_budget_s >= 0 and math.isfinite(cfg.time_budget_s)):
+        raise UsageError(f"time_budget_s must be >= 0 seconds (0 = none), got {cfg.time_budget_s}")
     if (p.batch_size * p.num_minibatches) % p.num_envs:
         raise UsageError(
             f"ppo.batch_size * ppo.num_minibatches ({p.batch_size} * {p.num_minibatches}) must "
@@ -701,6 +703,10 @@ def _brax_compat() -> None:
         jax.device_put_replicated = _replicate
 
 
+class _TimeBudgetReached(Exception):
+    """Raised from Brax's callback to end a run at its wall-clock budget (after a checkpoint)."""
+
+
 class _Run:
     """One call of Brax PPO and the callbacks that log, evaluate and checkpoint it."""
 
@@ -728,6 +734,7 @@ class _Run:
             self.pool.submit(self.evaluator.compile,
                              evaluation.brax_policy(self.make_policy, template))
         self.pending: Any = None  # the step-0 evaluation, running in the thread
+        self.stopped_at: int | None = None  # step at which the time budget ended the run
         self.captured: dict[str, np.ndarray] = {}
         self.episode: dict[str, float] = {}
         self.last_eval: dict | None = checkpoint["meta"].get("eval") if checkpoint else None
@@ -796,6 +803,13 @@ class _Run:
         save_checkpoint(self.manager, global_step, params, store,
                         self._meta(global_step, params, ev, row["wall_s"], levels is not None,
                                    len(store["difficulty"])))
+        now = time.perf_counter()
+        budget = self.cfg.time_budget_s
+        # Stop before an epoch that would overrun the budget (its length ~ the last one's).
+        if budget > 0 and global_step < self.plan.total and (
+                now - self.t0) + (now - self.t_mark) + t_epoch > budget:
+            self.stopped_at = global_step
+            raise _TimeBudgetReached
         self.t_mark = time.perf_counter()
 
     # ---- pieces --------------------------------------------------------------------------
@@ -884,6 +898,9 @@ class _Run:
                 )
             else:
                 self.say(f"run {self.run.root} is already complete ({self.offset:,} steps)")
+        except _TimeBudgetReached:
+            self.say(f"time budget of {cfg.time_budget_s:g} s reached at step {self.stopped_at:,}"
+                     f" (checkpoint saved); --resume continues toward {plan.total:,}")
         finally:
             self.pool.shutdown(wait=False, cancel_futures=True)
             self.progress.close()
@@ -895,7 +912,8 @@ class _Run:
                    "total_steps": plan.total, "checkpoints": steps,
                    "eval_distance_pct": None if last is None else last["distance_pct"],
                    "eval_success_rate": None if last is None else last["success_rate"],
-                   "wall_s": time.perf_counter() - self.t0}
+                   "wall_s": time.perf_counter() - self.t0,
+                   "stopped_by_time_budget": self.stopped_at is not None}
         self.say(f"done: {summary['steps']:,} env steps in {summary['wall_s']:.0f} s; eval "
                  "distance " + ("n/a" if last is None else f"{last['distance_pct']:.1f}%")
                  + f"; checkpoints in {self.run.checkpoints}")
@@ -976,6 +994,9 @@ def build_parser(prog: str = "train.py") -> Any:
                         help=f"curriculum preset: {', '.join(ABLATIONS)} (default: full)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         dest="set_overrides", help="a TrainConfig override (repeatable)")
+    parser.add_argument("--time-budget", type=float, default=None, metavar="SECONDS",
+                        help="end this call at the first checkpoint that would run past SECONDS "
+                             "of wall-clock, compile included (time_budget_s; also with --resume)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("overrides", nargs="*", metavar="KEY=VALUE",
                         help="TrainConfig overrides, e.g. ppo.num_envs=64")
@@ -993,6 +1014,8 @@ def main(argv: list[str] | None = None, prog: str = "train.py") -> int:
     for name, value in (("--num-envs", args.num_envs), ("--timesteps", args.timesteps)):
         if value is not None and value <= 0:
             parser.error(f"{name} must be > 0, got {value}")
+    if args.time_budget is not None and not (0 < args.time_budget < math.inf):
+        parser.error(f"--time-budget must be a number of seconds > 0, got {args.time_budget}")
     if args.ablation not in ABLATIONS:
         parser.error(f"unknown ablation {args.ablation!r}; valid: {', '.join(ABLATIONS)}")
     try:
@@ -1032,6 +1055,8 @@ def main(argv: list[str] | None = None, prog: str = "train.py") -> int:
                       "see --help to change it", file=sys.stderr, flush=True)
     except UsageError as e:
         parser.error(str(e))
+    if args.time_budget is not None:  # a per-call limit: it may differ on every --resume
+        cfg = dataclasses.replace(cfg, time_budget_s=args.time_budget)
     train(cfg, run_dir, resume=args.resume, checkpoint=checkpoint,
           show_progress=not args.no_progress)
     return 0
