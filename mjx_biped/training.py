@@ -703,6 +703,12 @@ def _brax_compat() -> None:
         jax.device_put_replicated = _replicate
 
 
+def over_budget(elapsed_s: float, next_epoch_s: float, budget_s: float) -> bool:
+    """Whether to stop now: the next epoch (train + evaluate, as long as the last one) would end
+    past the wall-clock budget. A budget of 0 means none."""
+    return budget_s > 0 and elapsed_s + next_epoch_s > budget_s
+
+
 class _TimeBudgetReached(Exception):
     """Raised from Brax's callback to end a run at its wall-clock budget (after a checkpoint)."""
 
@@ -804,10 +810,8 @@ class _Run:
                         self._meta(global_step, params, ev, row["wall_s"], levels is not None,
                                    len(store["difficulty"])))
         now = time.perf_counter()
-        budget = self.cfg.time_budget_s
-        # Stop before an epoch that would overrun the budget (its length ~ the last one's).
-        if budget > 0 and global_step < self.plan.total and (
-                now - self.t0) + (now - self.t_mark) + t_epoch > budget:
+        if global_step < self.plan.total and over_budget(
+                now - self.t0, t_epoch + (now - self.t_mark), self.cfg.time_budget_s):
             self.stopped_at = global_step
             raise _TimeBudgetReached
         self.t_mark = time.perf_counter()

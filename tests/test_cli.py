@@ -62,6 +62,8 @@ TRAIN_CASES = [
     (["--resume", "--run-dir", "{corrupt}"], ["cannot read checkpoint"]),
     (["--resume", "--run-dir", "{existing}", "--num-envs", "8"], ["--num-envs", "config.json"]),
     (["--num-envs", "8"], ["--terrain is required", "flat"]),
+    (["--terrain", "flat", "--time-budget", "0"], ["--time-budget", "> 0"]),
+    (["--terrain", "flat", "time_budget_s=-1"], ["time_budget_s", ">= 0"]),
 ]
 
 EVAL_CASES = [
@@ -71,6 +73,7 @@ EVAL_CASES = [
     (["{corrupt}", "--trials", "0"], ["--trials", "positive integer"]),
     (["{corrupt}", "--trials", "-3"], ["--trials", "positive integer"]),
     (["{corrupt}", "--perturb", "-5"], ["--perturb", ">= 0"]),
+    (["{corrupt}", "--guide", "1.5"], ["--guide", "0..1"]),
     (["{new}"], ["no such run directory or checkpoint"]),
     (["{existing}"], ["no finished checkpoint"]),
     (["{corrupt}", "--json", "{tmp}/out.json"], ["cannot read checkpoint"]),
@@ -148,10 +151,12 @@ def test_help_explains_the_options(capsys) -> None:
     assert exit_info.value.code == 0
     out = capsys.readouterr().out
     for word in ("--terrain", "--num-envs", "--timesteps", "--seed", "--run-dir", "--resume",
-                 "--ablation", "--set", "key=value", "ppo.num_envs=32", "Brax PPO cannot"):
+                 "--ablation", "--time-budget", "--set", "key=value", "ppo.num_envs=32",
+                 "Brax PPO cannot"):
         assert word in out, word
     with pytest.raises(SystemExit):
         evaluation.main(["--help"])
     out = capsys.readouterr().out
-    for word in ("--difficulty", "--trials", "--perturb", "--seed", "--json", "--video", "95%"):
+    for word in ("--difficulty", "--trials", "--perturb", "--guide", "--seed", "--json",
+                 "--video", "95%"):
         assert word in out, word

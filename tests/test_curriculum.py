@@ -88,6 +88,21 @@ def test_continuous_decay_ignores_outcome():
     assert float(levels.guide) == 0.0 and int(levels.stage) == D  # stage 3 off in this preset
 
 
+def test_guide_held_preset_keeps_full_guide():
+    """guide-held: the terrain curriculum climbs, the guide never decays, stage 2 never ends."""
+    cfg = presets.apply("guide-held", CFG)
+    assert cfg.curriculum.hold_guide and not cfg.curriculum.stage3
+    levels = lv()
+    step = jax.jit(lambda x: curriculum.update(cfg, x, jnp.bool_(True)))
+    for _ in range(100):
+        levels = step(levels)
+    assert as_tuple(levels)[:4] == (10, 1.0, 50.0, G)
+    # and the held guide survives the continuous-decay rule too
+    both = dataclasses.replace(cfg, curriculum=dataclasses.replace(cfg.curriculum,
+                                                                   continuous_decay=0.9))
+    assert float(curriculum.update(both, lv(10, 1.0, 50.0, G, 0), jnp.bool_(False)).guide) == 1.0
+
+
 def test_global_mode_fraction():
     cfg = dataclasses.replace(CFG, curriculum=dataclasses.replace(
         CFG.curriculum, mode="global", global_fraction=0.5))

@@ -223,6 +223,13 @@ def test_load_policy_of_a_step_directory(run: dict) -> None:
 # ---- units ------------------------------------------------------------------------------
 
 
+def test_time_budget_stops_before_an_overrunning_epoch() -> None:
+    assert not training.over_budget(100.0, 50.0, 0.0)  # 0 = no budget
+    assert not training.over_budget(100.0, 50.0, 150.0)  # the next epoch ends on time
+    assert training.over_budget(100.0, 50.1, 150.0)  # it would end past the budget
+    assert training.over_budget(200.0, 1.0, 150.0)
+
+
 def test_plan_matches_brax_arithmetic() -> None:
     """Env steps per update round, per report and in total, as ppo.train computes them."""
     cfg = TrainConfig()
