@@ -11,6 +11,7 @@ levels. `reset` and `step` are pure, jittable and vmappable; Brax PPO drives the
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from typing import Any
 
 import jax
@@ -81,13 +82,20 @@ def _hfield_layout(spec: mujoco.MjSpec, grid: terrain.TerrainGrid) -> np.ndarray
     return elevation
 
 
-def build_model(cfg: EnvConfig, grid: terrain.TerrainGrid) -> mujoco.MjModel:
-    """Compile scene.xml with the terrain grid and the config's physics settings."""
+def build_model(cfg: EnvConfig, grid: terrain.TerrainGrid,
+                edit: Callable[[mujoco.MjSpec], None] | None = None) -> mujoco.MjModel:
+    """Compile scene.xml with the terrain grid and the config's physics settings.
+
+    `edit` may change the spec before compiling; render.py adds render-only geoms that way
+    (the simulator never passes one).
+    """
     spec = mujoco.MjSpec.from_file(str(model_dir(cfg.sim.model_dir) / "scene.xml"))
     elevation = _hfield_layout(spec, grid)
     spec.option.timestep = cfg.sim.timestep
     spec.option.iterations = cfg.sim.solver_iterations
     spec.option.ls_iterations = cfg.sim.ls_iterations
+    if edit is not None:
+        edit(spec)
     model = spec.compile()
     hf = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_HFIELD, TERRAIN_HFIELD)
     adr = model.hfield_adr[hf]

@@ -38,6 +38,9 @@ VIDEO_FPS = 120 // evaluation.RECORD_STRIDE  # frames are recorded every RECORD_
 WIDTH, HEIGHT = 640, 360
 HFIELD_STRIDE = 2  # draw every 2nd heightfield sample (4 cm): 4x fewer cells to rasterise
 CLIP_SECONDS = 10.0  # at most this much of each rollout goes into a video
+PIT_GEOM = "pit_floor"  # render-only slab over the pit floor (tile_model)
+PIT_RGBA = (0.16, 0.12, 0.11, 1.0)  # dark brown: reads as "nothing to stand on" beside the green
+PIT_FLOOR_LIFT = 0.02  # m above PIT_DEPTH: clear of the hfield's pit surface (no z-fighting)
 _NAMED_BACKENDS = ("egl", "osmesa", "glx", "glfw", "enable", "enabled", "on", "true", "1")
 
 
@@ -108,17 +111,38 @@ def check_gl() -> None:
 # Models and frames.
 
 
+def _add_pit_floor(spec: mujoco.MjSpec, size_xy: tuple[float, float]) -> None:
+    """A dark, non-colliding slab just above the pit depth under a tile `size_xy` (m) large.
+
+    A heightfield has one material, so the pit floor would be drawn in the walkway's green;
+    the slab covers it (and the lowest PIT_FLOOR_LIFT of the walls) in its own colour.
+    """
+    spec.add_material(name=PIT_GEOM, rgba=PIT_RGBA, reflectance=0.0)
+    half = (size_xy[0] / 2, size_xy[1] / 2)
+    spec.worldbody.add_geom(
+        name=PIT_GEOM, type=mujoco.mjtGeom.mjGEOM_BOX, material=PIT_GEOM,
+        size=[half[0], half[1], 0.005],
+        pos=[half[0], half[1], terrain.PIT_DEPTH + PIT_FLOOR_LIFT - 0.005],
+        contype=0, conaffinity=0)
+
+
 def tile_model(env: BipedEnv, variant: int, row: int = 0, stride: int = HFIELD_STRIDE
                ) -> mujoco.MjModel:
-    """A plain MuJoCo model of the env with only terrain tile (row, variant) in its hfield."""
+    """A plain MuJoCo model of the env with only terrain tile (row, variant) in its hfield.
+
+    For drawing only: it also holds a dark pit floor (`_add_pit_floor`), which the
+    simulated model lacks.
+    """
     grid = env.grid
     nx, ny = grid.tile_shape
     heights = grid.heights[row * nx:(row + 1) * nx, variant * ny:(variant + 1) * ny]
     one = dataclasses.replace(grid, heights=np.ascontiguousarray(heights[::stride, ::stride]),
                               cell=grid.cell * stride)
-    model = build_model(env.cfg, one)
-    geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "terrain")
-    model.geom_pos[geom, :2] += np.asarray(grid.tile_origin[row, variant], np.float64)
+    size = ((one.heights.shape[0] - 1) * one.cell, (one.heights.shape[1] - 1) * one.cell)
+    model = build_model(env.cfg, one, edit=lambda spec: _add_pit_floor(spec, size))
+    for name in ("terrain", PIT_GEOM):
+        geom = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
+        model.geom_pos[geom, :2] += np.asarray(grid.tile_origin[row, variant], np.float64)
     return model
 
 
