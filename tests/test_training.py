@@ -281,3 +281,28 @@ def test_network_factory_state_mlp_and_pixel_cnn() -> None:
             assert float(jnp.max(jnp.abs(other - logits))) > 1e-6
     with pytest.raises(ValueError, match="activation"):
         networks.network_factory(PPOConfig(activation="nope"))
+
+
+def test_experiments_evaluate_and_report_a_finished_run(run: dict, tmp_path: pathlib.Path
+                                                        ) -> None:
+    """The experiments command on a complete run: no retraining, a record, PAPER.md."""
+    import shutil
+
+    from mjx_biped import experiments
+
+    layout = experiments.Layout(tmp_path / "results")
+    shutil.copytree(run["dir"], layout.run("flat", "full", 0))
+    said: list[str] = []
+    before = training._finished_steps(layout.run("flat", "full", 0) / "checkpoints")
+    experiments.train_run(layout, "flat", "full", 0, [], None, None, None, said.append)
+    assert "complete" in said[-1]
+    assert training._finished_steps(layout.run("flat", "full", 0) / "checkpoints") == before
+    row = experiments.TABLES["main"][0]
+    rec = experiments.evaluate_row(layout, "flat", row, 0, 2, "test", said.append)
+    assert rec["env_steps"] == TIMESTEPS and rec["trials"] == 2 and rec["preset"] == "full"
+    assert 0.0 <= rec["distance_pct"] <= 100.0 and rec["paper_distance_pct"] == 99.9
+    assert layout.curve("flat", "full", 0).stat().st_size > 0
+    # the same checkpoint is not evaluated again
+    assert experiments.evaluate_row(layout, "flat", row, 0, 2, "again", said.append) == rec
+    text = experiments.render_report(experiments.load_records(layout))
+    assert f"{rec['distance_pct']:.1f} [" in text and "(99.9)" in text

@@ -1,0 +1,104 @@
+"""End-to-end training throughput: environment steps per second while Brax PPO trains.
+
+For each batch size, a short train.py run (stairs, depth camera on by default, the full
+curriculum) through the project's own training code; the figure is the median over its
+epochs after the first (the first pays the compile) of env steps / epoch wall-clock, PPO
+updates included, periodic evaluation excluded. In the same process, for comparison, the
+raw environment step rate (throughput.py's autoreset rollout, physics + depth) and Brax's MJX
+humanoid at the same batch size.
+
+    python benchmarks/train_throughput.py --batch 4096 8192 --json out.json   # GPU
+    python benchmarks/train_throughput.py --batch 16 --epochs 3                # CPU check
+
+Trailing KEY=VALUE words are TrainConfig overrides (e.g. env.depth.enabled=false).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import statistics
+import sys
+import tempfile
+import time
+
+import jax
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+import throughput  # noqa: E402  (the sibling benchmark: raw env and humanoid timings)
+
+
+def bench_training(kind: str, batch: int, epochs: int, updates: int, overrides: list[str]
+                   ) -> dict:
+    """Train `epochs` epochs of `updates` PPO rounds at `batch` envs; steps/s per epoch."""
+    from mjx_biped import training
+
+    base = training.resolve_config(kind, overrides, num_envs=batch, on_cpu=False)
+    per_update = training.make_plan(base).steps_per_training_step
+    # epochs + 1 reports (the first before training), `updates` PPO rounds per epoch.
+    cfg = training.resolve_config(
+        kind, [*overrides, f"num_evals={epochs + 1}", "eval_trials=8", "eval_variants=2"],
+        num_envs=batch, timesteps=per_update * updates * epochs, on_cpu=False)
+    with tempfile.TemporaryDirectory() as tmp:
+        run_dir = pathlib.Path(tmp) / "run"
+        t0 = time.perf_counter()
+        training.train(cfg, run_dir, show_progress=False, log=lambda line: None)
+        wall = time.perf_counter() - t0
+        rows = training.read_metrics(run_dir / "metrics.jsonl")
+    sps = [r["sps"] for r in rows if r.get("step", 0) > 0 and r.get("sps")]
+    return {
+        "env": f"train-{kind}" + ("+depth" if cfg.env.depth.enabled else ""),
+        "batch": batch, "env_steps": rows[-1]["step"] if rows else 0,
+        "epochs": len(sps), "wall_s": wall,
+        "first_epoch_steps_per_s": sps[0] if sps else None,
+        "steps_per_s": statistics.median(sps[1:]) if len(sps) > 1 else None,
+        "per_epoch_steps_per_s": sps,
+        "unroll_length": cfg.ppo.unroll_length, "batch_size": cfg.ppo.batch_size,
+        "num_minibatches": cfg.ppo.num_minibatches,
+        "updates_per_batch": cfg.ppo.num_updates_per_batch,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--batch", type=int, nargs="+", default=[4096, 8192])
+    p.add_argument("--epochs", type=int, default=4, help="timed epochs per training run")
+    p.add_argument("--updates", type=int, default=5, help="PPO update rounds per epoch")
+    p.add_argument("--terrain", default="stairs")
+    p.add_argument("--steps", type=int, default=120, help="control steps of the raw rollouts")
+    p.add_argument("--no-compare", action="store_true", help="skip the raw env and humanoid")
+    p.add_argument("--json", help="write the rows as JSON here (after every batch size)")
+    p.add_argument("overrides", nargs="*", help="TrainConfig overrides")
+    args = p.parse_args(argv)
+    device = jax.devices()[0]
+    meta = {"device": getattr(device, "device_kind", str(device)),
+            "date": time.strftime("%Y-%m-%d"), "commit": throughput._commit(),
+            "command": " ".join(["python"] + sys.argv)}
+    print(json.dumps(meta), flush=True)
+    env_overrides = [o.removeprefix("env.") for o in args.overrides if o.startswith("env.")]
+    depth = not any(o.replace(" ", "") == "env.depth.enabled=false" for o in args.overrides)
+    rows = []
+    for batch in args.batch:
+        group = [bench_training(args.terrain, batch, args.epochs, args.updates, args.overrides)]
+        if not args.no_compare:
+            group.append(throughput.bench_ours(args.terrain, batch, args.steps, 3, False, True,
+                                               env_overrides, depth=depth))
+            group.append(throughput.bench_humanoid(batch, args.steps, 3, False))
+        for r in group:
+            sps = r.get("steps_per_s")
+            print(f"{r['env']:>28} batch {batch:>6}: "
+                  + (f"{sps:>11,.0f} env steps/s" if sps else "n/a"), flush=True)
+        rows += group
+        if args.json:
+            tmp = f"{args.json}.tmp"
+            with open(tmp, "w") as f:
+                json.dump({"meta": meta, "rows": rows}, f, indent=2)
+            os.replace(tmp, args.json)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,415 @@
+"""The paper's tables as commands: train the runs a table needs, evaluate them, write PAPER.md.
+
+    python -m mjx_biped.experiments ablations --terrain stairs --time-budget 900
+    python -m mjx_biped.experiments perturbations difficulty main
+    python -m mjx_biped.experiments report            # only rewrite results/PAPER.md
+
+A table is a list of rows; a row names a training preset (presets.py) and how it is
+evaluated (difficulty, perturbation). Rows that share a preset share its trained run, so the
+"Stages 1, 2 and 3" policy serves the main table, the +-1000 N table and the d1/d8/d12 rows.
+
+Where things go (all under --results, default results/):
+  runs/<terrain>/<preset>-s<seed>/   the train.py run directories (large; not committed)
+  records/<terrain>__<preset>__s<seed>__d<d>__p<p>.json
+                                     one evaluation each: the numbers, the training steps and
+                                     wall-clock, card, commit, and the commands (committed)
+  curves/<terrain>-<preset>-s<seed>.png   the run's training curve with its stage marks
+  PAPER.md                           every table, our number beside the paper's, rendered
+                                     from all records present (so sessions add up)
+
+A run that exists is resumed (a run stopped by its time budget continues), one that is
+complete is not trained again, and an evaluation whose record matches the run's latest
+checkpoint is not repeated.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import json
+import os
+import pathlib
+import shutil
+import subprocess
+import sys
+from typing import Any, Callable
+
+import numpy as np
+
+from mjx_biped import evaluation, terrain
+
+# The paper's numbers (percentage of total distance, 500 trials, d10 unless the row says).
+PAPER: dict[str, dict[str, float]] = {
+    "No stage 1, no stage 2": dict(flat=79.4, gaps=12.8, hurdles=10.3, stairs=12.4, steps=13.4),
+    "Stage 1, no stage 2": dict(flat=5.5, gaps=5.3, hurdles=7.1, stairs=11.5, steps=14.2),
+    "No stage 1, stage 2": dict(flat=88.7, gaps=1.5, hurdles=1.2, stairs=43.9, steps=1.9),
+    "Stage 1 and 2": dict(flat=89.8, gaps=69.5, hurdles=79.0, stairs=55.8, steps=58.1),
+    "Continuous decay": dict(flat=97.7, gaps=15.2, hurdles=22.8, stairs=38.7, steps=58.3),
+    "Guide on base only": dict(flat=81.6, gaps=8.6, hurdles=2.7, stairs=12.2, steps=1.0),
+    "No link to target": dict(flat=54.6, gaps=38.9, hurdles=40.9, stairs=28.8, steps=15.2),
+    "Stages 1, 2 and 3": dict(flat=99.9, gaps=72.3, hurdles=58.5, stairs=57.6, steps=60.5),
+    "Eval with +-1000 N: trained small 50 N": dict(flat=45.9, gaps=17.8, hurdles=28.5,
+                                                   stairs=31.6, steps=21.7),
+    "Eval with +-1000 N: trained large 1000 N": dict(flat=81.2, gaps=18.0, hurdles=21.3,
+                                                     stairs=22.7, steps=9.4),
+    "Eval with +-1000 N: curriculum 50->1000 N": dict(flat=87.1, gaps=35.7, hurdles=28.6,
+                                                      stairs=45.6, steps=24.5),
+    "Stages 1-3 evaluated at d1": dict(flat=100.0, gaps=45.3, hurdles=24.5, stairs=88.1,
+                                       steps=12.5),
+    "Stages 1-3 evaluated at d8": dict(flat=100.0, gaps=15.4, hurdles=62.3, stairs=80.2,
+                                       steps=87.4),
+    "Stages 1-3 evaluated at d12": dict(flat=94.5, gaps=11.5, hurdles=32.5, stairs=50.5,
+                                        steps=26.7),
+}
+
+PAPER_TRIALS = 500
+PERTURB_TEST = 1000.0  # N, the paper's perturbation test
+
+
+@dataclasses.dataclass(frozen=True)
+class Row:
+    """One row of a table: the paper's label, the training preset, the evaluation settings."""
+
+    label: str
+    preset: str
+    difficulty: int = 10
+    perturb: float = 0.0
+
+
+TABLES: dict[str, tuple[Row, ...]] = {
+    # The Stage 1 / Stage 2 ablations and the other curriculum variants (paper Table 1).
+    "ablations": (
+        Row("No stage 1, no stage 2", "no-curriculum"),
+        Row("Stage 1, no stage 2", "no-stage-2"),
+        Row("No stage 1, stage 2", "no-stage-1"),
+        Row("Stage 1 and 2", "stages-1-2"),
+        Row("Continuous decay", "continuous-decay"),
+        Row("Guide on base only", "guide-base-only"),
+        Row("No link to target", "no-link"),
+        Row("Stages 1, 2 and 3", "full"),
+    ),
+    # Stage 3: the three perturbation training modes, evaluated under +-1000 N.
+    "perturbations": (
+        Row("Eval with +-1000 N: trained small 50 N", "stages-1-2", perturb=PERTURB_TEST),
+        Row("Eval with +-1000 N: trained large 1000 N", "perturb-large", perturb=PERTURB_TEST),
+        Row("Eval with +-1000 N: curriculum 50->1000 N", "full", perturb=PERTURB_TEST),
+    ),
+    # The full curriculum's policy at other difficulties.
+    "difficulty": (
+        Row("Stages 1-3 evaluated at d1", "full", difficulty=1),
+        Row("Stages 1-3 evaluated at d8", "full", difficulty=8),
+        Row("Stages 1-3 evaluated at d12", "full", difficulty=12),
+    ),
+    # The row to beat.
+    "main": (Row("Stages 1, 2 and 3", "full"),),
+}
+TABLE_NAMES = tuple(TABLES)
+
+
+class ExperimentError(ValueError):
+    """Bad input to the experiments command (printed as one line, exit code 2)."""
+
+
+# --------------------------------------------------------------------------------------
+# Where things live.
+
+
+@dataclasses.dataclass(frozen=True)
+class Layout:
+    """The results folder."""
+
+    root: pathlib.Path
+
+    def run(self, kind: str, preset: str, seed: int) -> pathlib.Path:
+        return self.root / "runs" / kind / f"{preset}-s{seed}"
+
+    def record(self, kind: str, row: Row, seed: int) -> pathlib.Path:
+        return self.root / "records" / (
+            f"{kind}__{row.preset}__s{seed}__d{row.difficulty}__p{row.perturb:g}.json")
+
+    def curve(self, kind: str, preset: str, seed: int) -> pathlib.Path:
+        return self.root / "curves" / f"{kind}-{preset}-s{seed}.png"
+
+    @property
+    def paper(self) -> pathlib.Path:
+        return self.root / "PAPER.md"
+
+
+def rows_of(tables: list[str]) -> list[Row]:
+    """The distinct rows of the named tables, in order."""
+    out: list[Row] = []
+    for name in tables:
+        if name not in TABLES:
+            raise ExperimentError(f"unknown table {name!r}; valid: {', '.join(TABLE_NAMES)}")
+        out += [r for r in TABLES[name] if r not in out]
+    return out
+
+
+def presets_of(rows: list[Row]) -> list[str]:
+    """The training presets the rows need, each once."""
+    return list(dict.fromkeys(r.preset for r in rows))
+
+
+def _commit() -> str:
+    if os.environ.get("MJX_BIPED_COMMIT"):  # the device copy of the tree has no .git
+        return os.environ["MJX_BIPED_COMMIT"]
+    try:
+        return subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], text=True,
+                                       stderr=subprocess.DEVNULL).strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def _card() -> str:
+    import jax
+
+    device = jax.devices()[0]
+    return getattr(device, "device_kind", str(device))
+
+
+def _write_json(path: pathlib.Path, data: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(data, indent=2) + "\n")
+    os.replace(tmp, path)
+
+
+# --------------------------------------------------------------------------------------
+# Train and evaluate.
+
+
+def train_run(layout: Layout, kind: str, preset: str, seed: int, overrides: list[str],
+              timesteps: int | None, num_envs: int | None, time_budget: float | None,
+              say: Callable[[str], None]) -> pathlib.Path:
+    """Train (or resume) one run; returns its directory."""
+    from mjx_biped import training
+
+    run_dir = layout.run(kind, preset, seed)
+    if run_dir.exists():
+        cfg, checkpoint = training.prepare_run(run_dir, None, resume=True, timesteps=timesteps)
+        if checkpoint["step"] >= cfg.ppo.num_timesteps:
+            say(f"{run_dir}: complete at {checkpoint['step']:,} steps")
+            return run_dir
+    else:
+        cfg = training.resolve_config(kind, overrides, num_envs, timesteps, seed, preset)
+        checkpoint = None
+        training.prepare_run(run_dir, cfg, resume=False)
+    if time_budget:
+        cfg = dataclasses.replace(cfg, time_budget_s=float(time_budget))
+    training.train(cfg, run_dir, resume=checkpoint is not None, checkpoint=checkpoint,
+                   show_progress=sys.stderr.isatty(), log=say)
+    return run_dir
+
+
+def evaluate_row(layout: Layout, kind: str, row: Row, seed: int, trials: int,
+                 command: str, say: Callable[[str], None]) -> dict | None:
+    """Evaluate the run of (kind, row.preset, seed) as the row asks; write and return its record.
+
+    None when the run has no finished checkpoint yet. A record already written for the same
+    checkpoint step and trial count is returned as is.
+    """
+    from mjx_biped import training
+
+    run_dir = layout.run(kind, row.preset, seed)
+    try:
+        _, step = training.find_checkpoint(run_dir)
+    except evaluation.CheckpointError:
+        return None
+    out = layout.record(kind, row, seed)
+    if out.exists():
+        old = json.loads(out.read_text())
+        if old.get("env_steps") == step and old.get("trials") == trials:
+            return old
+    policy, cfg = evaluation.load_policy(str(run_dir))
+    env = evaluation.eval_env_for(cfg, row.difficulty)
+    result = evaluation.evaluate(policy, env, trials=trials, difficulty=row.difficulty,
+                                 perturb=row.perturb, seed=seed)
+    meta = training.read_checkpoint(run_dir)[2]
+    metrics = training.read_metrics(layout.run(kind, row.preset, seed) / "metrics.jsonl")
+    record = {
+        "label": row.label, "terrain": kind, "preset": row.preset, "seed": seed,
+        "difficulty": row.difficulty, "perturb": row.perturb, "trials": trials,
+        "distance_pct": result["distance_pct"], "distance_pct_ci95": result["distance_pct_ci95"],
+        "success_rate": result["success_rate"], "fall_rate": result["fall_rate"],
+        "histogram": result["histogram"],
+        "paper_distance_pct": PAPER.get(row.label, {}).get(kind),
+        "env_steps": step, "train_wall_s": float(meta.get("wall_s", 0.0)),
+        "train_steps_per_s": _mean_sps(metrics),
+        "num_envs": cfg.ppo.num_envs, "depth": cfg.env.depth.enabled,
+        "card": _card(), "commit": _commit(),
+        "date": datetime.date.today().isoformat(),
+        "command": command,
+        "train_command": (f"python train.py --terrain {kind} --ablation {row.preset} "
+                          f"--seed {seed} --run-dir {run_dir}"),
+        "eval_command": (f"python eval.py {run_dir} --difficulty {row.difficulty} --trials "
+                         f"{trials} --seed {seed}"
+                         + (f" --perturb {row.perturb:g}" if row.perturb else "")),
+    }
+    _write_json(out, record)
+    curve = run_dir / "curve.png"
+    if curve.exists():
+        layout.curve(kind, row.preset, seed).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(curve, layout.curve(kind, row.preset, seed))
+    say(f"{kind} {row.label}: {record['distance_pct']:.1f}% (paper "
+        f"{record['paper_distance_pct']}) after {step:,} steps")
+    return record
+
+
+def _mean_sps(rows: list[dict]) -> float | None:
+    values = [r["sps"] for r in rows if r.get("sps")]
+    return float(np.median(values)) if values else None
+
+
+# --------------------------------------------------------------------------------------
+# The report.
+
+
+def load_records(layout: Layout) -> list[dict]:
+    folder = layout.root / "records"
+    return [json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))] if folder.is_dir() else []
+
+
+def _cell(records: list[dict]) -> str:
+    """Our number for one cell: one seed as "m [lo, hi]", several as "mean +- sd (n seeds)"."""
+    if not records:
+        return "-"
+    values = [r["distance_pct"] for r in records]
+    if len(values) == 1:
+        lo, hi = records[0]["distance_pct_ci95"]
+        return f"{values[0]:.1f} [{lo:.1f}, {hi:.1f}]"
+    return f"{np.mean(values):.1f} +- {np.std(values, ddof=1):.1f} ({len(values)} seeds)"
+
+
+def render_report(records: list[dict]) -> str:
+    """PAPER.md: each table with our numbers beside the paper's, then every record's details."""
+    kinds = terrain.TERRAINS
+    lines = [
+        "# The paper's tables, reproduced",
+        "",
+        "Generated by `python -m mjx_biped.experiments` from the records in `records/`; do not",
+        "edit by hand. Each cell: ours (one seed: mean percentage of the path travelled with its",
+        "95% interval over the trials; several seeds: mean +- standard deviation over seeds)",
+        "and, in parentheses, the paper's (500 trials, d10 unless the row says). A `-` has not",
+        "been run yet. How each number was made (trials, seed, steps, wall-clock, card, commit,",
+        "command) is listed under the tables.",
+        "",
+    ]
+    titles = {"ablations": "Curriculum ablations (d10, no perturbation)",
+              "perturbations": "Stage 3: evaluated with +-1000 N perturbations (d10)",
+              "difficulty": "Stages 1-3 at other difficulties",
+              "main": "The row to beat: Stages 1, 2 and 3 at d10"}
+    for name, rows in TABLES.items():
+        lines += [f"## {titles[name]}", "", "| | " + " | ".join(kinds) + " |",
+                  "| --- |" + " --- |" * len(kinds)]
+        for row in rows:
+            cells = []
+            for kind in kinds:
+                mine = [r for r in records if r["terrain"] == kind and r["preset"] == row.preset
+                        and r["difficulty"] == row.difficulty
+                        and float(r["perturb"]) == row.perturb]
+                cells.append(f"{_cell(mine)} ({PAPER[row.label][kind]:g})")
+            lines.append(f"| {row.label} | " + " | ".join(cells) + " |")
+        lines.append("")
+    lines += ["## How each number was made", "",
+              "| terrain | preset | seed | eval | trials | env steps | train wall-clock | "
+              "train steps/s | card | commit | date | command |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in records:
+        sps = f"{r['train_steps_per_s']:,.0f}" if r.get("train_steps_per_s") else "-"
+        lines.append(
+            f"| {r['terrain']} | {r['preset']} | {r['seed']} | d{r['difficulty']}"
+            + (f", +-{r['perturb']:g} N" if r["perturb"] else "")
+            + f" | {r['trials']} | {r['env_steps']:,} | {r['train_wall_s'] / 60:.1f} min | {sps}"
+            f" | {r['card']} | {r['commit']} | {r['date']} | `{r['command']}` |")
+    curves = sorted({(r["terrain"], r["preset"], r["seed"]) for r in records})
+    if curves:
+        lines += ["", "## Training curves (stage marks: where each curriculum stage ended)", ""]
+        lines += [f"![{k} {p} seed {s}](curves/{k}-{p}-s{s}.png)" for k, p, s in curves]
+    return "\n".join(lines) + "\n"
+
+
+def write_report(layout: Layout) -> pathlib.Path:
+    text = render_report(load_records(layout))
+    layout.root.mkdir(parents=True, exist_ok=True)
+    tmp = layout.paper.with_name(f".{layout.paper.name}.tmp-{os.getpid()}")
+    tmp.write_text(text)
+    os.replace(tmp, layout.paper)
+    return layout.paper
+
+
+# --------------------------------------------------------------------------------------
+# The command line.
+
+
+def build_parser() -> Any:
+    import argparse
+
+    parser = evaluation.argument_parser(
+        prog="python -m mjx_biped.experiments",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Train and evaluate the rows of the paper's tables; write PAPER.md.",
+        epilog=__doc__.split("\n\n", 1)[1])
+    parser.add_argument("tables", nargs="+", metavar="TABLE",
+                        help=f"{', '.join(TABLE_NAMES)}, or report (only rewrite PAPER.md)")
+    parser.add_argument("--terrain", nargs="+", choices=terrain.TERRAINS,
+                        default=list(terrain.TERRAINS), help="terrains (default: all five)")
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0], help="seeds (default 0)")
+    parser.add_argument("--trials", type=evaluation.arg_positive_int, default=PAPER_TRIALS,
+                        help=f"evaluation trials per cell (default {PAPER_TRIALS})")
+    parser.add_argument("--timesteps", type=evaluation.arg_positive_int, default=None,
+                        help="environment steps per training run (default: the config's)")
+    parser.add_argument("--num-envs", type=evaluation.arg_positive_int, default=None)
+    parser.add_argument("--time-budget", type=float, default=None, metavar="SECONDS",
+                        help="wall-clock per training call (a stopped run resumes next time)")
+    parser.add_argument("--results", default="results", help="results folder (default results/)")
+    parser.add_argument("--no-train", action="store_true",
+                        help="evaluate the runs that exist, train nothing")
+    parser.add_argument("overrides", nargs="*", default=[], metavar="KEY=VALUE",
+                        help="TrainConfig overrides for new runs (e.g. ppo.learning_rate=1e-4)")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    # argparse puts KEY=VALUE words into `tables` too (both are positional): split them.
+    words = list(args.tables) + list(args.overrides)
+    tables = [w for w in words if "=" not in w]
+    overrides = [w for w in words if "=" in w]
+    layout = Layout(pathlib.Path(args.results))
+    if args.time_budget is not None and not args.time_budget > 0:
+        parser.error(f"--time-budget must be a number of seconds > 0, got {args.time_budget}")
+    only_report = tables == ["report"]
+    try:
+        rows = [] if only_report else rows_of([t for t in tables if t != "report"])
+    except ExperimentError as e:
+        parser.error(str(e))
+    if not only_report and not args.no_train:
+        from mjx_biped import training
+
+        try:  # every override and preset checked before anything trains
+            for preset in presets_of(rows):
+                training.resolve_config(args.terrain[0], overrides, args.num_envs,
+                                        args.timesteps, args.seeds[0], preset)
+        except training.UsageError as e:
+            parser.error(str(e))
+    command = "python -m mjx_biped.experiments " + " ".join(argv if argv is not None
+                                                             else sys.argv[1:])
+
+    def say(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    for kind in args.terrain:
+        for seed in args.seeds:
+            for preset in presets_of(rows):
+                if not args.no_train:
+                    train_run(layout, kind, preset, seed, overrides, args.timesteps,
+                              args.num_envs, args.time_budget, say)
+                for row in (r for r in rows if r.preset == preset):
+                    evaluate_row(layout, kind, row, seed, args.trials, command, say)
+    print(f"wrote {write_report(layout)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

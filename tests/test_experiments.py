@@ -1,0 +1,85 @@
+"""The experiments command's pure parts: tables, rows, the PAPER.md report, bad input.
+
+(Training and evaluating a real run through it is in test_training.py, on that module's run.)
+"""
+
+from __future__ import annotations
+
+import pathlib
+
+import pytest
+
+from mjx_biped import experiments, presets, terrain
+from mjx_biped.experiments import PAPER, TABLES, Row
+
+
+def test_every_table_row_has_a_preset_and_the_papers_numbers() -> None:
+    for rows in TABLES.values():
+        for row in rows:
+            assert row.preset in presets.ABLATIONS, row
+            assert set(PAPER[row.label]) == set(terrain.TERRAINS), row.label
+            assert 1 <= row.difficulty <= 12
+    assert len(PAPER) == 14  # the SPEC table's rows
+    assert PAPER["Stages 1, 2 and 3"]["stairs"] == 57.6
+    # every paper row is in some table
+    assert set(PAPER) == {r.label for rows in TABLES.values() for r in rows}
+
+
+def test_rows_share_trained_runs() -> None:
+    rows = experiments.rows_of(["main", "perturbations", "difficulty"])
+    # main's full row and the three full rows at other settings all use one trained preset
+    assert experiments.presets_of(rows) == ["full", "stages-1-2", "perturb-large"]
+    assert len(rows) == 1 + 3 + 3
+    assert len(experiments.presets_of(experiments.rows_of(["ablations"]))) == 8
+    with pytest.raises(experiments.ExperimentError, match="unknown table 'table9'.*ablations"):
+        experiments.rows_of(["table9"])
+
+
+def _record(kind: str, preset: str, seed: int, pct: float, label: str = "Stages 1, 2 and 3",
+            difficulty: int = 10, perturb: float = 0.0) -> dict:
+    return {"label": label, "terrain": kind, "preset": preset, "seed": seed,
+            "difficulty": difficulty, "perturb": perturb, "trials": 500, "distance_pct": pct,
+            "distance_pct_ci95": [pct - 1.0, pct + 1.0], "env_steps": 1_000_000,
+            "train_wall_s": 600.0, "train_steps_per_s": 250_000.0, "card": "NVIDIA H100",
+            "commit": "abc1234", "date": "2026-12-14", "command": "python -m x main"}
+
+
+def test_report_puts_ours_beside_the_papers() -> None:
+    records = [_record("stairs", "full", 0, 61.2), _record("flat", "full", 0, 98.0),
+               _record("flat", "full", 1, 96.0),
+               _record("stairs", "full", 0, 40.0, "Eval with +-1000 N: curriculum 50->1000 N",
+                       perturb=1000.0)]
+    text = experiments.render_report(records)
+    main = text.split("## The row to beat")[1].split("##")[0]
+    row = next(line for line in main.splitlines() if line.startswith("| Stages 1, 2 and 3"))
+    cells = [c.strip() for c in row.strip("|").split("|")][1:]
+    by_kind = dict(zip(terrain.TERRAINS, cells))
+    assert by_kind["stairs"] == "61.2 [60.2, 62.2] (57.6)"
+    assert by_kind["flat"] == "97.0 +- 1.4 (2 seeds) (99.9)"  # two seeds: mean +- sd
+    assert by_kind["gaps"] == "- (72.3)"  # not run yet
+    pert = text.split("## Stage 3")[1].split("##")[0]
+    assert "40.0 [39.0, 41.0] (45.6)" in pert
+    # the d10 record does not leak into the perturbation or difficulty tables
+    assert "61.2" not in pert and "61.2" not in text.split("## Stages 1-3 at other")[1].split("##")[0]
+    assert text.count("| NVIDIA H100 | abc1234 |") == 4  # how each number was made
+    assert "curves/stairs-full-s0.png" in text
+
+
+def test_bad_input_exits_2_and_writes_nothing(tmp_path: pathlib.Path, capsys) -> None:
+    for argv, words in ((["table9"], ["unknown table", "ablations"]),
+                        (["main", "--terrain", "moon"], ["invalid choice", "stairs"]),
+                        (["main", "--trials", "0"], ["--trials", "positive integer"]),
+                        (["main", "ppo.nope=1"], ["unknown config key"]),
+                        (["main", "--time-budget", "-1"], ["--time-budget", "> 0"])):
+        with pytest.raises(SystemExit) as info:
+            experiments.main([*argv, "--results", str(tmp_path / "r")])
+        assert info.value.code == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and all(w in err[0] for w in words), err
+    assert not (tmp_path / "r").exists()
+
+
+def test_report_only_with_no_records(tmp_path: pathlib.Path) -> None:
+    assert experiments.main(["report", "--results", str(tmp_path)]) == 0
+    text = (tmp_path / "PAPER.md").read_text()
+    assert text.count("| Stages 1, 2 and 3 |") == 2 and "(57.6)" in text
