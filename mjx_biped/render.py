@@ -3,6 +3,7 @@
     python -m mjx_biped.render video RUN_DIR_OR_CHECKPOINT --out walk.mp4 [--difficulty 10]
     python -m mjx_biped.render terrain --terrain stairs --difficulty 10 -o stairs.png
     python -m mjx_biped.render terrains -o docs/terrains.png   # all five at d1 and d10
+    python -m mjx_biped.render depth --terrain stairs --difficulty 10 -o docs/depth.png
 
 Rendering needs an OpenGL context. With MUJOCO_GL naming a backend (egl, osmesa, glfw)
 MuJoCo's choice is used. Otherwise (unset on a machine without a display, or "disable") a
@@ -22,22 +23,28 @@ import argparse
 import contextlib
 import ctypes.util
 import dataclasses
+import functools
 import os
 import pathlib
 import sys
 import warnings
-from typing import Any, Iterator
+from collections.abc import Iterator
+from typing import Any
 
 import mujoco
 import numpy as np
 
-from mjx_biped import evaluation, terrain
+from mjx_biped import curriculum, evaluation, sensing, terrain
+from mjx_biped.config import CurriculumStage
 from mjx_biped.env import BipedEnv, build_model
 
 VIDEO_FPS = 120 // evaluation.RECORD_STRIDE  # frames are recorded every RECORD_STRIDE steps
 WIDTH, HEIGHT = 640, 360
 HFIELD_STRIDE = 2  # draw every 2nd heightfield sample (4 cm): 4x fewer cells to rasterise
 CLIP_SECONDS = 10.0  # at most this much of each rollout goes into a video
+DEPTH_MOMENTS = 4  # moments of the guided walk in the depth picture
+DEPTH_VIEW = (440, 400)  # width, height of its 3D views
+RAY_RGBA = (1.0, 0.55, 0.1, 1.0)  # the depth camera's corner rays drawn in the 3D view
 PIT_GEOM = "pit_floor"  # render-only slab over the pit floor (tile_model)
 PIT_RGBA = (0.16, 0.12, 0.11, 1.0)  # dark brown: reads as "nothing to stand on" beside the green
 PIT_FLOOR_LIFT = 0.02  # m above PIT_DEPTH: clear of the hfield's pit surface (no z-fighting)
@@ -242,9 +249,10 @@ def _overview_camera(spawn: np.ndarray, ahead: float) -> mujoco.MjvCamera:
 def terrain_view(kind: str, difficulty: int, seed: int = 0, layout: str = "train",
                  width: int = WIDTH, height: int = HEIGHT) -> tuple[np.ndarray, Any]:
     """An RGB view of one terrain sample with the robot standing at its start, and the grid."""
+    import jax
+
     from mjx_biped import config as config_lib
     from mjx_biped.env import make_env
-    import jax
 
     cfg = config_lib.with_overrides(config_lib.EnvConfig(), ["depth.enabled=false"])
     env = make_env(kind, cfg, n_levels=1, n_variants=1, levels=(difficulty,), seed=seed,
@@ -363,6 +371,219 @@ def _terrain(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
 
 
 # --------------------------------------------------------------------------------------
+# Depth camera pictures: what the robot sees while the guide walks it along the path.
+
+
+@dataclasses.dataclass(frozen=True)
+class DepthMoments:
+    """A guided walk seen at a few moments: 3D views and the depth camera's images."""
+
+    times: np.ndarray  # (n,) s since the episode start
+    depth: np.ndarray  # (n, H, W) depth images in [0, 1] (near..far)
+    frames: np.ndarray  # (n, height, width, 3) uint8 views of the robot on its tile
+    poses: np.ndarray  # (n, nq) qpos at each moment
+    ended: np.ndarray  # (n,) bool: the episode had ended (fall or path end) by then
+    progress: np.ndarray  # (n,) m along the path
+
+
+def depth_env(kind: str, difficulty: int, seed: int = 0, layout: str = "train") -> BipedEnv:
+    """One sample of `kind` at `difficulty` with the default config (depth camera on).
+
+    Built once per arguments, so that repeated pictures share the env's compiled walk.
+    """
+    return _depth_env(kind, int(difficulty), int(seed), layout)
+
+
+@functools.lru_cache(maxsize=4)
+def _depth_env(kind: str, difficulty: int, seed: int, layout: str) -> BipedEnv:
+    from mjx_biped.env import make_env
+
+    return make_env(kind, n_levels=1, n_variants=1, levels=(difficulty,), seed=seed,
+                    layout=layout)
+
+
+@functools.lru_cache(maxsize=4)
+def _guided_walk(env: BipedEnv) -> tuple[Any, Any, Any]:
+    """jit(reset_at), jit(advance(state, n, ended)) with zero action, jit(render), per env."""
+    import jax
+    import jax.numpy as jnp
+
+    zero = jnp.zeros(env.action_size)
+
+    def advance(state: Any, n: Any, ended: Any) -> tuple[Any, Any]:
+        def body(_: Any, carry: tuple[Any, Any]) -> tuple[Any, Any]:
+            s, e = carry
+            s = env.step(s, zero, render=False)  # images only at the moments, below
+            return s, e | (s.done > 0)
+        return jax.lax.fori_loop(0, n, body, (state, ended))
+
+    return jax.jit(env.reset_at), jax.jit(advance), jax.jit(env.render)
+
+
+def guided_levels(env: BipedEnv) -> curriculum.Levels:
+    """The env's (first) difficulty, guide fully on, no perturbation."""
+    import jax.numpy as jnp
+
+    return curriculum.Levels(
+        difficulty=jnp.int32(int(env.grid.levels[0])), guide=jnp.float32(1.0),
+        perturb=jnp.float32(0.0), stage=jnp.int32(int(CurriculumStage.DONE)),
+        streak=jnp.int32(0))
+
+
+def moment_times(env: BipedEnv, count: int = DEPTH_MOMENTS) -> np.ndarray:
+    """`count` times spread over the walk of the first tile's path at the goal speed."""
+    walk = float(env.grid.path_length[0, 0]) / env.cfg.goal_speed
+    return np.round(np.linspace(0.12 * walk, 0.9 * walk, count), 2)
+
+
+def _base_xyz_yaw(env: BipedEnv, qpos: np.ndarray) -> tuple[np.ndarray, float]:
+    """Base position and yaw (rad) of a qpos."""
+    i = env.robot.root_qpos
+    return qpos[i:i + 3], float(np.asarray(sensing.quat_to_rpy(qpos[i + 3:i + 7]))[2])
+
+
+def _frustum_rays(env: BipedEnv, qpos: np.ndarray, image: np.ndarray
+                  ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Start and end points of the depth camera's four corner rays, as far as they reach."""
+    d = env.cfg.depth
+    dirs = sensing.camera_directions(d).reshape(d.height, d.width, 3)
+    pos, yaw = _base_xyz_yaw(env, qpos)
+    rot = np.asarray(sensing.yaw_rotation(yaw))
+    origin = pos + rot @ np.asarray(d.offset)
+    rays = []
+    for i, j in ((0, 0), (0, d.width - 1), (d.height - 1, 0), (d.height - 1, d.width - 1)):
+        t = d.near + float(image[i, j]) * (d.far - d.near)
+        rays.append((origin, origin + t * (rot @ dirs[i, j])))
+    return rays
+
+
+def _moment_camera(pos: np.ndarray, yaw: float) -> mujoco.MjvCamera:
+    """A free camera behind and to the left of the base, looking a little ahead of it."""
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    ahead = 0.6  # m along the heading: keeps the terrain the camera sees in the frame
+    cam.lookat[:] = [pos[0] + ahead * np.cos(yaw), pos[1] + ahead * np.sin(yaw), pos[2] - 0.4]
+    cam.distance, cam.azimuth, cam.elevation = 4.0, np.degrees(yaw) - 50.0, -22.0
+    return cam
+
+
+def _moment_frames(env: BipedEnv, poses: np.ndarray, images: np.ndarray, variant: int,
+                   row: int, width: int, height: int) -> np.ndarray:
+    """RGB views of the robot at each pose, with the depth camera's corner rays drawn in."""
+    model = tile_model(env, variant, row)
+    data = mujoco.MjData(model)
+    renderer = make_renderer(model, width, height)
+    frames = []
+    try:
+        for qpos, image in zip(poses, images):
+            data.qpos[:] = qpos
+            mujoco.mj_kinematics(model, data)
+            mujoco.mj_camlight(model, data)
+            renderer.update_scene(data, camera=_moment_camera(*_base_xyz_yaw(env, qpos)))
+            scene = renderer.scene
+            scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+            scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+            for start, end in _frustum_rays(env, qpos, image):
+                if scene.ngeom >= scene.maxgeom:
+                    break
+                geom = scene.geoms[scene.ngeom]
+                mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_LINE, np.zeros(3), np.zeros(3),
+                                    np.zeros(9), np.asarray(RAY_RGBA, np.float32))
+                mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_LINE, 2.0, start, end)
+                scene.ngeom += 1
+            frames.append(renderer.render().copy())
+    finally:
+        renderer.close()
+    return np.stack(frames)
+
+
+def depth_rollout(env: BipedEnv, times: Any, seed: int = 0, width: int = DEPTH_VIEW[0],
+                  height: int = DEPTH_VIEW[1]) -> DepthMoments:
+    """Walk the env's path with zero action and the guide fully on (the guide carries the
+    robot along); the depth image and a 3D view at each of `times` (s, ascending)."""
+    import jax
+    import jax.numpy as jnp
+
+    times = np.asarray(times, np.float64).reshape(-1)
+    if times.size == 0 or np.any(times < 0) or np.any(np.diff(times) < 0):
+        raise ValueError(f"times must be ascending and >= 0, got {times.tolist()}")
+    steps = np.round(times * env.cfg.sim.control_hz).astype(int)
+    reset, advance, render = _guided_walk(env)
+    state = reset(jax.random.PRNGKey(seed), guided_levels(env))
+    ended = jnp.bool_(False)
+    done_steps, out = 0, {"depth": [], "poses": [], "ended": [], "progress": []}
+    for n in steps:
+        state, ended = advance(state, jnp.int32(n - done_steps), ended)
+        done_steps = n
+        out["depth"].append(np.asarray(render(state.pipeline_state))[..., 0])
+        out["poses"].append(np.asarray(state.pipeline_state.qpos, np.float64))
+        out["ended"].append(bool(ended))
+        out["progress"].append(float(state.info["env"].progress))
+    info = state.info["env"]
+    depth, poses = np.stack(out["depth"]), np.stack(out["poses"])
+    frames = _moment_frames(env, poses, depth, int(info.variant), int(info.row), width, height)
+    return DepthMoments(times=steps / env.cfg.sim.control_hz, depth=depth, frames=frames,
+                        poses=poses, ended=np.asarray(out["ended"]),
+                        progress=np.asarray(out["progress"]))
+
+
+def depth_picture(moments: DepthMoments, near: float, far: float, out: str | pathlib.Path,
+                  title: str = "") -> pathlib.Path:
+    """A PNG: one column per moment, the 3D view above the depth image (metres)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = len(moments.times)
+    fig, axes = plt.subplots(2, n, figsize=(2.9 * n + 0.9, 6.0), squeeze=False,
+                             layout="constrained")
+    im = None
+    for k in range(n):
+        top, bottom = axes[0, k], axes[1, k]
+        top.imshow(moments.frames[k])
+        top.axis("off")
+        note = " (episode ended)" if moments.ended[k] else ""
+        top.set_title(f"t = {moments.times[k]:.2f} s, {moments.progress[k]:.1f} m{note}",
+                      fontsize=9)
+        im = bottom.imshow(near + moments.depth[k] * (far - near), cmap="viridis", vmin=near,
+                           vmax=far, interpolation="nearest")
+        bottom.set_xticks([])
+        bottom.set_yticks([])
+        h, w = moments.depth[k].shape
+        bottom.set_title(f"{w}x{h} depth image at t = {moments.times[k]:.2f} s", fontsize=9)
+    fig.colorbar(im, ax=axes[1, :].tolist(), label="distance along the ray (m)",
+                 fraction=0.03, pad=0.01, ticks=np.linspace(near, far, 8))
+    if title:
+        fig.suptitle(title)
+    out = pathlib.Path(out)
+    _save_figure(fig, out)
+    return out
+
+
+def _depth(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    out = pathlib.Path(args.out)
+    if not out.parent.is_dir():
+        parser.error(f"output folder {out.parent} does not exist")
+    try:
+        env = depth_env(args.terrain, args.difficulty, args.seed, args.layout)
+    except ValueError as e:  # e.g. a negative seed
+        parser.error(str(e))
+    d = env.cfg.depth
+    try:
+        moments = depth_rollout(env, moment_times(env, args.moments), args.seed)
+        depth_picture(moments, d.near, d.far, out,
+                      f"{args.terrain} d{args.difficulty} ({args.layout} layout, seed "
+                      f"{args.seed}): zero action, guide fully on; {d.width}x{d.height} depth, "
+                      f"{d.near:g}..{d.far:g} m, camera {d.pitch_deg:g} deg down")
+    except RenderError as e:
+        print(f"{parser.prog}: error: {e}", file=sys.stderr)
+        return 1
+    print(f"picture: {out}")
+    return 0
+
+
+# --------------------------------------------------------------------------------------
 # Command line.
 
 
@@ -417,6 +638,17 @@ def build_parser() -> argparse.ArgumentParser:
     every.add_argument("--seed", type=int, default=0)
     every.add_argument("-o", "--out", required=True, help="PNG file to write")
     every.set_defaults(run=_terrain, parser=every)
+    depth = sub.add_parser("depth", help="3D views and depth images along a guided walk "
+                                         "(docs/depth.png)")
+    depth.add_argument("--terrain", choices=terrain.TERRAINS, required=True)
+    depth.add_argument("--difficulty", type=evaluation.arg_difficulty, default=10,
+                       help="1..12 (default 10)")
+    depth.add_argument("--layout", choices=terrain.LAYOUTS, default="train")
+    depth.add_argument("--seed", type=int, default=0)
+    depth.add_argument("--moments", type=evaluation.arg_positive_int, default=DEPTH_MOMENTS,
+                       help=f"moments of the walk to show (default {DEPTH_MOMENTS})")
+    depth.add_argument("-o", "--out", required=True, help="PNG file to write")
+    depth.set_defaults(run=_depth, parser=depth)
     return parser
 
 

@@ -1,4 +1,4 @@
-"""Terrain pictures: the render CLI writes a real image, and bad input exits 2."""
+"""Terrain and depth pictures: the render CLI writes real images, and bad input exits 2."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import sys
 
 import mujoco
 import numpy as np
+import pytest
 
 from mjx_biped import config as config_lib
 from mjx_biped import render, terrain
@@ -54,7 +55,55 @@ def test_terrain_cli_bad_input_exits_2(tmp_path):
                         (["--terrain", "gaps", "-o", str(tmp_path / "no" / "x.png")],
                          "does not exist")):
         proc = subprocess.run([sys.executable, "-m", "mjx_biped.render", "terrain", *args],
-                              capture_output=True, text=True)
+                              check=False, capture_output=True, text=True)
         assert proc.returncode == 2
         assert words in proc.stderr and "Traceback" not in proc.stderr
+    assert not list(tmp_path.iterdir())
+
+
+# ---- depth pictures: one stairs env and its compiled guided walk, shared by the tests below
+# (render.depth_env caches the env, and the env's jitted reset/advance/render with it).
+DEPTH_ARGS = ("stairs", 3)
+
+
+@pytest.fixture(scope="module")
+def walk() -> render.DepthMoments:
+    return render.depth_rollout(render.depth_env(*DEPTH_ARGS), (0.05, 0.5, 1.0), width=64,
+                                height=48)
+
+
+def test_depth_rollout_walks_and_sees(walk):
+    env = render.depth_env(*DEPTH_ARGS)
+    d = env.cfg.depth
+    assert walk.depth.shape == (3, d.height, d.width) == (3, 48, 48)
+    assert walk.depth.min() >= 0.0 and walk.depth.max() <= 1.0
+    # the images change as the guide carries the robot along: legs swing, steps come closer
+    assert np.abs(np.diff(walk.depth, axis=0)).max(axis=(1, 2)).min() > 0.05
+    assert walk.frames.shape == (3, 48, 64, 3) and walk.frames.dtype == np.uint8
+    assert walk.frames.std() > 10
+    np.testing.assert_allclose(walk.times, [0.05, 0.5, 1.0], atol=1 / 120)
+    assert np.all(np.diff(walk.progress) > 0.2) and not walk.ended.any()
+    # the robot's own legs are in view: the bottom rows hold pixels nearer than the ground
+    assert walk.depth[:, -8:].min() < 0.25
+
+
+def test_depth_cli_writes_a_png(tmp_path, walk):
+    out = tmp_path / "depth.png"
+    args = ["depth", "--terrain", DEPTH_ARGS[0], "--difficulty", str(DEPTH_ARGS[1]),
+            "--moments", "2", "-o", str(out)]
+    assert render.main(args) == 0
+    data = out.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 10_000
+    assert not list(tmp_path.glob(".*tmp*"))
+
+
+@pytest.mark.parametrize("bad, words", [(["--difficulty", "0"], "1..12"),
+                                        (["--difficulty", "13"], "1..12"),
+                                        (["--moments", "0"], "positive integer")])
+def test_depth_cli_bad_input_exits_2(tmp_path, capsys, bad, words):
+    with pytest.raises(SystemExit) as e:
+        render.main(["depth", "--terrain", "gaps", *bad, "-o", str(tmp_path / "x.png")])
+    assert e.value.code == 2
+    err = capsys.readouterr().err
+    assert words in err and len(err.strip().splitlines()) == 1
     assert not list(tmp_path.iterdir())
