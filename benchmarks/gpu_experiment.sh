@@ -1,0 +1,31 @@
+#!/usr/bin/env bash
+# One device call of the experiments command: train (or resume) and evaluate the rows of
+# TABLES on TERRAIN within BUDGET seconds of training, then pack the results folder into
+# $OUT/results.tgz (records, curves, PAPER.md, and each run directory with only its latest
+# checkpoint, so the next call can resume it when `results/runs` is carried back).
+#
+#   TERRAIN=stairs BUDGET=480 TABLES=main MJX_BIPED_COMMIT=$(git rev-parse --short HEAD) \
+#     bash benchmarks/gpu_experiment.sh ppo.num_envs=2048
+#
+# Trailing KEY=VALUE words are TrainConfig overrides for new runs.
+set -u
+: "${OUT:?set OUT to the output folder}"
+TERRAIN=${TERRAIN:-stairs}
+BUDGET=${BUDGET:-480}
+TABLES=${TABLES:-main}
+TRIALS=${TRIALS:-500}
+RESULTS=${RESULTS:-results}
+mkdir -p "$RESULTS"
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$RESULTS/gpu.txt" 2>&1
+# The budget covers the training call; evaluation (500 trials) follows it.
+timeout $((BUDGET + 120)) python -m mjx_biped.experiments $TABLES --terrain "$TERRAIN" \
+  --time-budget "$BUDGET" --trials "$TRIALS" --results "$RESULTS" "$@" \
+  > "$RESULTS/experiment-$TERRAIN.log" 2>&1
+echo "experiments rc=$?" >> "$RESULTS/experiment-$TERRAIN.log"
+# Keep the latest checkpoint of each run: enough to resume and to evaluate.
+for ck in "$RESULTS"/runs/*/*/checkpoints; do
+  [ -d "$ck" ] || continue
+  ls -1d "$ck"/[0-9]* 2>/dev/null | sort | head -n -1 | xargs -r rm -rf
+done
+tar czf "$OUT/results.tgz" "$RESULTS"
+tail -n 30 "$RESULTS/experiment-$TERRAIN.log"
