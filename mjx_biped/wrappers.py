@@ -7,6 +7,12 @@ respawned by `BipedEnv.reset_at` with its *current* levels, on a freshly drawn t
 The wrapper also keeps the per-episode metric sums that Brax PPO's training-metrics logger
 reads (`info["episode_metrics"]`, `info["episode_done"]`); the raw env supplies
 `info["truncation"]`.
+
+Several devices: Brax PPO pmaps the wrapped env over its local devices (axis "i"), each
+device holding `num_envs / devices` envs. Given that `axis_name`, the wrapper treats the
+batch as one across devices: restored levels are the whole batch's, split by device index;
+the levels report gathers every device's envs; and the global curriculum mode updates from
+the whole batch, so every device holds the same shared levels.
 """
 
 from __future__ import annotations
@@ -18,9 +24,45 @@ import jax.numpy as jnp
 from brax.envs.base import Env, State
 
 from mjx_biped import curriculum
+from mjx_biped.config import EnvConfig
 from mjx_biped.env import BipedEnv
 
 LEVELS_CLOCK = "levels_clock"  # info key: batch steps since reset, for the levels report
+
+
+def _gather(tree: Any, axis_name: str | None) -> Any:
+    """Every device's batch, concatenated in device order (identity without an axis)."""
+    if axis_name is None:
+        return tree
+    return jax.tree_util.tree_map(lambda x: jax.lax.all_gather(x, axis_name, tiled=True), tree)
+
+
+def _shard(tree: Any, n: int, axis_name: str | None) -> Any:
+    """This device's `n` rows of a whole-batch pytree (the inverse of `_gather`)."""
+    if axis_name is None:
+        return tree
+    start = jax.lax.axis_index(axis_name) * n
+    return jax.tree_util.tree_map(lambda x: jax.lax.dynamic_slice_in_dim(x, start, n), tree)
+
+
+def update_global_over_devices(cfg: EnvConfig, levels: curriculum.Levels, ended: jax.Array,
+                               success: jax.Array, axis_name: str | None = None
+                               ) -> curriculum.Levels:
+    """The global-mode curriculum update of one device's batch, over the whole batch.
+
+    Under pmap each device would otherwise count only its own envs towards
+    `global_fraction` and could advance while the others do not, splitting the "one set of
+    levels" into one per device. Gathering the (small) levels and episode outcomes of all
+    devices every step and taking this device's rows of the whole-batch update keeps the
+    levels identical everywhere and the rule exactly the single-device one; a pmean of the
+    fraction alone would do for the advance, but the continuous decay's fraction and the
+    per-env streaks make the gather the simpler exact choice. Its cost (one all-gather of
+    7 numbers per env per step) is paid by the global-mode ablation only.
+    """
+    n = ended.shape[0]
+    full = curriculum.update_global(cfg, _gather(levels, axis_name), _gather(ended, axis_name),
+                                    _gather(success, axis_name))
+    return _shard(full, n, axis_name)
 
 
 def _select(done: jax.Array, fresh: Any, old: Any) -> Any:
@@ -38,15 +80,22 @@ class AutoResetEnv(Env):
     the config's starting levels on `reset`. `on_levels(levels)` is called on the host with
     the batch's levels every `report_every` steps (for logging and checkpointing: Brax PPO
     never hands the env state back to its caller).
+
+    `axis_name`: the pmap axis the wrapper runs under (Brax PPO's "i"), or None for one
+    device. With it, `initial_levels` holds the whole batch (all devices, device-major),
+    `on_levels` receives the whole batch, once per report (from the device at axis index 0,
+    which is on process 0 in a multi-process run), and the global curriculum mode is shared
+    by all devices.
     """
 
     def __init__(self, env: BipedEnv, initial_levels: curriculum.Levels | None = None,
                  on_levels: Callable[[curriculum.Levels], None] | None = None,
-                 report_every: int = 0):
+                 report_every: int = 0, axis_name: str | None = None):
         self.env = env
         self.initial_levels = initial_levels
         self.on_levels = on_levels
         self.report_every = report_every
+        self.axis_name = axis_name
 
     @property
     def observation_size(self) -> Any:
@@ -69,13 +118,17 @@ class AutoResetEnv(Env):
         return self.env
 
     def reset(self, rng: jax.Array) -> State:
-        """Reset a batch: `rng` is (num_envs, 2)."""
+        """Reset a batch: `rng` is (envs on this device, 2)."""
         if self.initial_levels is not None:
             n = rng.shape[0]
+            devices = 1 if self.axis_name is None else jax.lax.psum(1, self.axis_name)
             have = self.initial_levels.difficulty.shape[0]
-            if have != n:
-                raise ValueError(f"restored curriculum levels are for {have} envs, the batch has {n}")
-            return self.reset_at(rng, jax.tree_util.tree_map(jnp.asarray, self.initial_levels))
+            if have != n * devices:
+                where = "" if devices == 1 else f" ({devices} devices x {n})"
+                raise ValueError(f"restored curriculum levels are for {have} envs, the batch has "
+                                 f"{n * devices}{where}")
+            levels = jax.tree_util.tree_map(jnp.asarray, self.initial_levels)
+            return self.reset_at(rng, _shard(levels, n, self.axis_name))
         state = jax.vmap(self.env.reset)(rng)
         return self._with_episode_info(state)
 
@@ -113,8 +166,8 @@ class AutoResetEnv(Env):
         if self.env.cfg.curriculum.mode == "global":
             # One set of levels for all: every env takes the shared update now (its tile
             # stays until its own episode ends); respawn then uses them as they are.
-            levels = curriculum.update_global(self.env.cfg, nstate.info["env"].levels, done,
-                                              nstate.metrics["success"] > 0)
+            levels = update_global_over_devices(self.env.cfg, nstate.info["env"].levels, done,
+                                                nstate.metrics["success"] > 0, self.axis_name)
             nstate = nstate.replace(info={**nstate.info,
                                           "env": nstate.info["env"].replace(levels=levels)})
         fresh = jax.vmap(lambda s: self.env.respawn(s, render=False))(nstate)
@@ -125,8 +178,9 @@ class AutoResetEnv(Env):
         info = {**nstate.info, "env": env_info, "episode_metrics": episode,
                 "episode_done": done.astype(jnp.float32), LEVELS_CLOCK: clock}
         if self.on_levels is not None and self.report_every > 0:
-            jax.lax.cond(clock[0] % self.report_every == 0,
-                         lambda lv: jax.debug.callback(self.on_levels, lv),
+            # Every device steps in lockstep, so all take this branch together (the gather
+            # inside it is a collective); one device then reports the whole batch.
+            jax.lax.cond(clock[0] % self.report_every == 0, self._report_levels,
                          lambda lv: None, env_info.levels)
         out = nstate.replace(pipeline_state=pipeline_state, obs=obs, info=info)
         if self.env.cfg.depth.enabled:
@@ -137,6 +191,15 @@ class AutoResetEnv(Env):
                 lambda st: jax.lax.cond(jnp.any(done), lambda x: self._render_respawned(x, done),
                                         lambda x: x, st), out)
         return out
+
+    def _report_levels(self, levels: curriculum.Levels) -> None:
+        levels = _gather(levels, self.axis_name)
+        if self.axis_name is None:
+            jax.debug.callback(self.on_levels, levels)
+        else:
+            jax.lax.cond(jax.lax.axis_index(self.axis_name) == 0,
+                         lambda lv: jax.debug.callback(self.on_levels, lv), lambda lv: None,
+                         levels)
 
     # Depth images on a batch-wide 20 Hz clock: every env is rendered on the same steps, and
     # lax.cond at this (unbatched) level skips the ray casts on the steps in between, which a
