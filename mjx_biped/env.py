@@ -111,7 +111,9 @@ class BipedEnv(Env):
         self.grid = grid
         self.mj_model = build_model(cfg, grid)
         self.robot: Robot = resolve(self.mj_model)
-        self.mjx_model = mjx.put_model(self.mj_model, impl=cfg.sim.impl)
+        # MJX defaults to jax.devices()[0], which in a multi-process run is process 0's.
+        device = jax.local_devices()[0]
+        self.mjx_model = mjx.put_model(self.mj_model, device=device, impl=cfg.sim.impl)
         self.trajectory = jnp.asarray(
             gait.make_trajectory(cfg.gait, self.robot, cfg.sim.control_hz))
         self.nominal_height = cfg.gait.hip_height + self.robot.hip_below_base
@@ -125,7 +127,7 @@ class BipedEnv(Env):
             path_length=jnp.asarray(grid.path_length, jnp.float32),
             spawn=jnp.asarray(grid.spawn, jnp.float32),
         )
-        self._data0 = mjx.make_data(self.mjx_model)
+        self._data0 = mjx.make_data(self.mjx_model, device=device)
         self._sole_geoms = jnp.asarray(self.robot.sole_geoms)
         # A landing sooner than 0.4 of a step after the last one is the lifted foot chattering.
         self._min_swing_steps = max(1, int(round(0.4 * cfg.gait.step_time * cfg.sim.control_hz)))
