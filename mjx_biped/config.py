@@ -242,6 +242,9 @@ class TrainConfig:
     ablation: str = "full"  # the curriculum preset this run trains with (train.py --ablation)
     eval_variants: int = 16  # random terrain samples in the evaluation grid (trials spread over them)
     eval_time_limit: float = 0.0  # s per evaluation episode; 0 = from the longest evaluation path
+    # Local accelerators to train on (train.py --devices; Brax PPO's max_devices_per_host):
+    # the envs are split across them and the gradients averaged. 0 = every local device.
+    devices: int = 0
 
 
 # --------------------------------------------------------------------------------------

@@ -27,6 +27,12 @@ checkpoint by the killed run are dropped. Brax does not hand the env state back 
 the training wrapper reports the per-env curriculum levels to the host on the last env step
 of every epoch (`wrappers.AutoResetEnv(on_levels=...)`); they are stored in the checkpoint
 and, on resume, the wrapper resets every env at its stored levels.
+
+Devices and processes (README "Scaling out"): Brax PPO pmaps its epoch over `devices` local
+devices (0 = all; its `max_devices_per_host`) of every process, splitting the envs evenly and
+averaging gradients; the wrapper, told Brax's axis name, splits restored levels by device and
+reports the whole batch's. With several processes (`--coordinator`, `--num-processes`,
+`--process-id`: `jax.distributed.initialize`), process 0 alone writes the run directory.
 """
 
 from __future__ import annotations
@@ -90,11 +96,11 @@ def backend() -> str:
 def resolve_config(terrain_kind: str, overrides: list[str] | tuple[str, ...] = (),
                    num_envs: int | None = None, timesteps: int | None = None,
                    seed: int | None = None, ablation: str = "full",
-                   on_cpu: bool | None = None) -> TrainConfig:
+                   on_cpu: bool | None = None, devices: int | None = None) -> TrainConfig:
     """The run's TrainConfig: defaults, the CPU profile if on CPU, the ablation, overrides, flags.
 
-    Later wins: explicit flags (num_envs, timesteps, seed) beat dotted overrides, which beat
-    the ablation preset and the CPU profile.
+    Later wins: explicit flags (num_envs, timesteps, seed, devices) beat dotted overrides,
+    which beat the ablation preset and the CPU profile.
     """
     if terrain_kind not in terrain.TERRAINS:
         raise UsageError(f"unknown terrain {terrain_kind!r}; valid: {', '.join(terrain.TERRAINS)}")
@@ -105,7 +111,8 @@ def resolve_config(terrain_kind: str, overrides: list[str] | tuple[str, ...] = (
     base += list(CPU_PROFILE) if on_cpu else []
     flags = [f"{key}={value}" for key, value in (("ppo.num_envs", num_envs),
                                                   ("ppo.num_timesteps", timesteps),
-                                                  ("seed", seed)) if value is not None]
+                                                  ("seed", seed), ("devices", devices))
+             if value is not None]
     try:
         cfg = config_lib.with_overrides(TrainConfig(), base)
         cfg = dataclasses.replace(cfg, env=presets.apply(ablation, cfg.env))
@@ -142,10 +149,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise UsageError(
             f"ppo.batch_size * ppo.num_minibatches ({p.batch_size} * {p.num_minibatches}) must "
             f"be a multiple of ppo.num_envs ({p.num_envs})")
-    devices = jax.local_device_count()
-    if p.num_envs % devices:
-        raise UsageError(f"ppo.num_envs ({p.num_envs}) must be a multiple of the "
-                         f"{devices} local devices")
+    _validate_devices(cfg)
     try:
         evaluation.check_difficulty(cfg.eval_difficulty)
     except ValueError as e:
@@ -155,6 +159,43 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     except ValueError as e:
         raise UsageError(f"ppo.activation: {e}") from None
     return cfg
+
+
+def training_devices(cfg: TrainConfig) -> tuple[int, int]:
+    """(local devices this process trains on, processes): Brax PPO's data-parallel layout."""
+    local = jax.local_device_count()
+    return (min(cfg.devices, local) if cfg.devices > 0 else local), jax.process_count()
+
+
+def _validate_devices(cfg: TrainConfig) -> None:
+    """The envs and the SGD batch must split evenly over every training device."""
+    p = cfg.ppo
+    local, processes = jax.local_device_count(), jax.process_count()
+    kind = f"{backend()} device" + ("s" if local > 1 else "")
+    if not 0 <= cfg.devices <= local:
+        raise UsageError(f"devices (--devices) is {cfg.devices} but this host has {local} local "
+                         f"{kind}; valid: 0 (all) or 1..{local}")
+    if processes > 1 and cfg.devices not in (0, local):
+        # pmap across processes maps over every local device of each (jax 0.10 fails on a
+        # subset); choose the devices with CUDA_VISIBLE_DEVICES instead.
+        raise UsageError(f"devices (--devices) is {cfg.devices}, but with {processes} processes "
+                         f"each trains on all its local devices; valid: 0 or {local}")
+    if processes > 1 and cfg.time_budget_s > 0:
+        raise UsageError("time_budget_s (--time-budget) needs a single process: only process 0 "
+                         "sees the checkpoints, and it cannot tell the others to stop")
+    used, _ = training_devices(cfg)
+    total = used * processes
+    where = f"{used} device{'s' if used > 1 else ''}" + (
+        f" x {processes} processes" if processes > 1 else "")
+    # Brax splits the envs evenly over the devices, and each device's share of the SGD
+    # batch (batch_size / devices per minibatch) must be whole too.
+    for key, value in (("ppo.num_envs", p.num_envs), ("ppo.batch_size", p.batch_size)):
+        if value % total:
+            fits = [d for d in range(1, local + 1) if value % (d * processes) == 0]
+            hint = (f"; --devices {', '.join(map(str, fits))} would fit" if fits and
+                    processes == 1 else "")
+            raise UsageError(f"{key} ({value}) must be a multiple of the {total} training "
+                             f"devices ({where}); valid: a multiple of {total}{hint}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -265,10 +306,15 @@ def read_metrics(path: pathlib.Path) -> list[dict]:
 def _manager(directory: pathlib.Path, read_only: bool = False) -> Any:
     import orbax.checkpoint as ocp
 
+    extra = {}
+    if jax.process_count() > 1:  # one process writes (or reads) alone: no cross-process barriers
+        me = jax.process_index()
+        extra["multiprocessing_options"] = ocp.options.MultiprocessingOptions(
+            primary_host=me, active_processes={me})
     options = ocp.CheckpointManagerOptions(
         max_to_keep=None, create=not read_only, read_only=read_only,
         enable_async_checkpointing=False, cleanup_tmp_directories=not read_only,
-        step_format_fixed_length=12)
+        step_format_fixed_length=12, **extra)
     return ocp.CheckpointManager(directory.absolute(), options=options,
                                  item_names=("params", "levels", "meta"))
 
@@ -649,12 +695,14 @@ def _initial_levels(cfg: TrainConfig, n: int) -> dict[str, np.ndarray]:
 
 
 def prepare_run(run_dir: pathlib.Path, cfg: TrainConfig | None, resume: bool,
-                timesteps: int | None = None) -> tuple[TrainConfig, dict | None]:
+                timesteps: int | None = None, devices: int | None = None
+                ) -> tuple[TrainConfig, dict | None]:
     """Check the run directory (before anything is written) and return (config, checkpoint).
 
     New run: `run_dir` must not exist. Resume: it must hold config.json and a finished
-    checkpoint; the saved config is used (only `timesteps` may change it, to extend the run).
-    The checkpoint is returned as {"params", "levels", "meta", "step"}.
+    checkpoint; the saved config is used (only `timesteps` may change it, to extend the run,
+    and `devices`, the machine it continues on). The checkpoint is returned as
+    {"params", "levels", "meta", "step"}.
     """
     if not resume:
         if run_dir.exists():
@@ -672,6 +720,10 @@ def prepare_run(run_dir: pathlib.Path, cfg: TrainConfig | None, resume: bool,
     if timesteps is not None:
         saved = dataclasses.replace(saved, ppo=dataclasses.replace(saved.ppo,
                                                                    num_timesteps=timesteps))
+    if devices is not None:
+        saved = dataclasses.replace(saved, devices=devices)
+    if jax.process_count() > 1:  # a per-call limit of an earlier single-process call
+        saved = dataclasses.replace(saved, time_budget_s=0.0)
     validate(saved)
     params = params_from_checkpoint(raw, saved, meta)
     return saved, {"params": params, "levels": levels, "meta": meta, "step": int(meta["step"])}
@@ -688,11 +740,22 @@ def _replicate(x: Any, devices: Any) -> Any:
     """`jax.device_put_replicated`: x stacked once per device, one slice on each.
 
     The copy goes through an identity pmap so the arrays carry exactly the sharding that
-    Brax's pmapped epoch returns; otherwise its second call would compile again.
+    Brax's pmapped epoch returns; otherwise its second call would compile again. All local
+    devices: a pmap without `devices`, as Brax's epoch is (across processes, too: there a
+    pmap's `devices` would have to name every process's devices).
     """
+    devices = list(devices)
     stacked = jax.tree_util.tree_map(
         lambda a: np.stack([np.asarray(jnp.asarray(a))] * len(devices)), x)
-    return jax.pmap(lambda t: t, axis_name="i", devices=list(devices))(stacked)
+    every = devices == jax.local_devices()
+    return jax.pmap(lambda t: t, axis_name="i", devices=None if every else devices)(stacked)
+
+
+def _brax_axis() -> str:
+    """The pmap axis name of Brax PPO's training epoch (and so of the env it steps)."""
+    from brax.training.agents.ppo import train as ppo
+
+    return ppo._PMAP_AXIS_NAME
 
 
 def _brax_compat() -> None:
@@ -714,7 +777,11 @@ class _TimeBudgetReached(Exception):
 
 
 class _Run:
-    """One call of Brax PPO and the callbacks that log, evaluate and checkpoint it."""
+    """One call of Brax PPO and the callbacks that log, evaluate and checkpoint it.
+
+    In a multi-process run only process 0 (the lead) evaluates, logs and writes the run
+    directory; Brax calls back the others only at step 0, and they just step their envs.
+    """
 
     def __init__(self, cfg: TrainConfig, run: RunDir, checkpoint: dict | None,
                  show_progress: bool, say: Callable[[str], None]):
@@ -725,35 +792,38 @@ class _Run:
         from mjx_biped.env import make_env
 
         self.cfg, self.run, self.checkpoint, self.say = cfg, run, checkpoint, say
+        self.lead = jax.process_index() == 0
         self.offset = checkpoint["step"] if checkpoint else 0
         self.plan = _resume_plan(cfg, checkpoint["meta"]) if checkpoint else make_plan(cfg)
         self.env = make_env(cfg.env.terrain.kind, cfg.env)
         self.obs_size = {k: tuple(v) for k, v in self.env.observation_size.items()}
+        self.pool = ThreadPoolExecutor(max_workers=1)
+        self.progress = Progress(self.plan.total, self.offset, cfg.env.terrain.kind,
+                                 enabled=show_progress and self.lead)
+        self.stopped_at: int | None = None  # step at which the time budget ended the run
+        self.last_eval: dict | None = checkpoint["meta"].get("eval") if checkpoint else None
+        self.t0 = self.t_mark = time.perf_counter()
+        if not self.lead:
+            return
         self.evaluator = evaluation.Evaluator(evaluation.eval_env_for(cfg), cfg.eval_trials)
         # Our own copy of the network for evaluation: its rollout is compiled in a thread
         # while Brax compiles training, and eval.py's rollout is the very same program.
         net = make_ppo_network(cfg, self.obs_size, self.env.action_size)
         self.make_policy = ppo_networks.make_inference_fn(net)
-        self.pool = ThreadPoolExecutor(max_workers=1)
         if self.plan.remaining_epochs(self.offset) > 0:
             template = _params_template(cfg, self.obs_size, self.env.action_size)
             self.pool.submit(self.evaluator.compile,
                              evaluation.brax_policy(self.make_policy, template))
         self.pending: Any = None  # the step-0 evaluation, running in the thread
-        self.stopped_at: int | None = None  # step at which the time budget ended the run
         self.captured: dict[str, np.ndarray] = {}
         self.episode: dict[str, float] = {}
-        self.last_eval: dict | None = checkpoint["meta"].get("eval") if checkpoint else None
         self.wall0 = float(checkpoint["meta"].get("wall_s", 0.0)) if checkpoint else 0.0
-        self.t0 = self.t_mark = time.perf_counter()
         run.root.mkdir(parents=True, exist_ok=True)
         if checkpoint is None or load_config(run.config) != cfg:  # new, or extended by resume
             save_config(cfg, run.config)
         self.manager = _manager(run.checkpoints)
         self.log = RunLog(run, f"{cfg.env.terrain.kind} ({cfg.ablation})",
                           purge_after=self.offset if checkpoint else None)
-        self.progress = Progress(self.plan.total, self.offset, cfg.env.terrain.kind,
-                                 enabled=show_progress)
 
     # ---- Brax callbacks ------------------------------------------------------------------
     def wrap_env_fn(self, env: Any, episode_length: int | None = None, action_repeat: int = 1,
@@ -767,19 +837,24 @@ class _Run:
         if self.checkpoint:
             restored = curriculum.Levels(**{k: np.asarray(v)
                                             for k, v in self.checkpoint["levels"].items()})
-        # The wrapper reports the levels on the last env step of every epoch.
+        # The wrapper reports the levels on the last env step of every epoch. Brax pmaps it
+        # over the training devices (every process's), each holding num_envs / devices
+        # envs: with the axis name it splits the restored levels by device and reports
+        # the whole batch's levels once.
         return wrappers.wrap_for_training(
             env, episode_length, action_repeat, randomization_fn, initial_levels=restored,
             on_levels=self._receive_levels,
-            report_every=self.plan.steps_per_epoch // self.cfg.ppo.num_envs)
+            report_every=self.plan.steps_per_epoch // self.cfg.ppo.num_envs,
+            axis_name=_brax_axis())
 
     def _receive_levels(self, levels: curriculum.Levels) -> None:
+        # The whole batch (every device's envs, in device order) from axis index 0.
         self.captured = {f.name: np.asarray(getattr(levels, f.name))
                          for f in dataclasses.fields(curriculum.Levels)}
 
     def progress_fn(self, step: int, metrics: dict) -> None:
         """Brax's episode logger calls this after every training step (keys "episode/...")."""
-        if any(k.startswith("episode/") for k in metrics):
+        if self.lead and any(k.startswith("episode/") for k in metrics):
             self.episode = {k: float(v) for k, v in metrics.items()}
             self.progress.to(self.offset + int(step))
             self.progress.show(reward=self.episode.get("episode/sum_reward"))
@@ -787,6 +862,8 @@ class _Run:
     def policy_params_fn(self, step: int, make_policy: Callable, params: Any) -> None:
         """After each epoch (and before the first): evaluate, log, checkpoint."""
         del make_policy  # ours is the same network (see __init__)
+        if not self.lead:  # Brax calls every process at step 0, only process 0 after that
+            return
         t_epoch = time.perf_counter() - self.t_mark
         global_step = self.offset + int(step)
         if step == 0:
@@ -872,9 +949,12 @@ class _Run:
 
         cfg, p, plan = self.cfg, self.cfg.ppo, self.plan
         remaining = plan.remaining_epochs(self.offset)
+        used, processes = training_devices(cfg)
+        on = f"{used} {backend()} device{'s' if used > 1 else ''}" + (
+            f" x {processes} processes" if processes > 1 else "")
         self.say(f"run {self.run.root}: {plan.total:,} env steps = {plan.epochs} reports x "
-                 f"{plan.steps_per_epoch:,} ({p.num_envs} envs, unroll {p.unroll_length}, "
-                 f"batch {p.batch_size} x {p.num_minibatches} minibatches); "
+                 f"{plan.steps_per_epoch:,} ({p.num_envs} envs on {on}, unroll "
+                 f"{p.unroll_length}, batch {p.batch_size} x {p.num_minibatches} minibatches); "
                  + (f"resuming at step {self.offset:,}, {remaining} reports to go"
                     if self.checkpoint else "new run"))
         _brax_compat()
@@ -882,6 +962,7 @@ class _Run:
             if remaining > 0:
                 ppo.train(
                     environment=self.env, num_timesteps=remaining * plan.steps_per_epoch,
+                    max_devices_per_host=used,
                     wrap_env=True, wrap_env_fn=self.wrap_env_fn, num_envs=p.num_envs,
                     episode_length=cfg.env.episode_steps, action_repeat=1,
                     learning_rate=p.learning_rate, entropy_cost=p.entropy_cost,
@@ -908,8 +989,9 @@ class _Run:
         finally:
             self.pool.shutdown(wait=False, cancel_futures=True)
             self.progress.close()
-            self.log.close()
-            self.manager.close()
+            if self.lead:
+                self.log.close()
+                self.manager.close()
         steps = _finished_steps(self.run.checkpoints)
         last = self.last_eval
         summary = {"run_dir": str(self.run.root), "steps": steps[-1] if steps else 0,
@@ -932,13 +1014,17 @@ def train(cfg: TrainConfig, run_dir: str | pathlib.Path, resume: bool = False,
     `checkpoint` is what `prepare_run` returned (read here if resuming without it).
     """
     run = RunDir(pathlib.Path(run_dir))
+    lead = jax.process_index() == 0  # several processes: only process 0 writes the run dir
     if resume and checkpoint is None:
         cfg, checkpoint = prepare_run(run.root, cfg, resume=True)
     elif not resume:
-        prepare_run(run.root, cfg, resume=False)
+        if lead:
+            prepare_run(run.root, cfg, resume=False)
         checkpoint = None
     validate(cfg)
-    say = log or (lambda line: print(line, file=sys.stderr, flush=True))
+    # The other processes of a multi-process run train silently.
+    say = (log or (lambda line: print(line, file=sys.stderr, flush=True))) if lead else (
+        lambda line: None)
     return _Run(cfg, run, checkpoint, show_progress, say)()
 
 
@@ -958,7 +1044,7 @@ configuration:
   Every field of TrainConfig can be set as a dotted key=value, positional or with --set:
     python train.py --terrain stairs ppo.learning_rate=1e-4 env.rewards.goal_w=0.5
   Order of precedence (later wins): defaults, CPU profile, --ablation preset, key=value
-  overrides, then --num-envs / --timesteps / --seed.
+  overrides, then --num-envs / --timesteps / --seed / --devices.
 
 CPU and GPU:
   With an accelerator the defaults are the full configuration (PPOConfig: 4096 envs,
@@ -972,6 +1058,14 @@ run directory (default runs/<terrain>-<timestamp>):
   --resume continues the latest finished checkpoint of --run-dir (or of the newest
   runs/<terrain>-*): parameters and normaliser restored, step count continued toward the
   same total (Brax PPO cannot restore Adam's state: it restarts). --timesteps may extend it.
+
+several accelerators (README "Scaling out"):
+  One host: every local device trains (Brax PPO data parallelism: ppo.num_envs split over
+  the devices, gradients averaged); --devices N uses the first N. Several hosts: start one
+  process per host with the same command plus
+    --coordinator HOST:PORT --num-processes N --process-id I
+  (HOST:PORT on process 0's host); process 0 writes the run directory, the others train
+  silently. ppo.num_envs and ppo.batch_size must be multiples of all devices used.
 """
 
 
@@ -1001,10 +1095,55 @@ def build_parser(prog: str = "train.py") -> Any:
     parser.add_argument("--time-budget", type=float, default=None, metavar="SECONDS",
                         help="end this call at the first checkpoint that would run past SECONDS "
                              "of wall-clock, compile included (time_budget_s; also with --resume)")
+    parser.add_argument("--devices", type=int, default=None, metavar="N",
+                        help="local accelerators to train on (devices; default: all local "
+                             "devices; also with --resume)")
+    parser.add_argument("--coordinator", default=None, metavar="HOST:PORT",
+                        help="several processes (hosts): process 0's address for "
+                             "jax.distributed.initialize")
+    parser.add_argument("--num-processes", type=int, default=None, metavar="N",
+                        help="several processes: how many take part (with --coordinator)")
+    parser.add_argument("--process-id", type=int, default=None, metavar="I",
+                        help="several processes: this one's index 0..N-1; 0 writes the run "
+                             "directory")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     parser.add_argument("overrides", nargs="*", metavar="KEY=VALUE",
                         help="TrainConfig overrides, e.g. ppo.num_envs=64")
     return parser
+
+
+def _check_distributed_args(parser: Any, args: Any) -> int:
+    """The number of processes that --coordinator/--num-processes/--process-id ask for."""
+    given = {"--coordinator": args.coordinator, "--num-processes": args.num_processes,
+             "--process-id": args.process_id}
+    if all(v is None for v in given.values()):
+        return 1
+    missing = [k for k, v in given.items() if v is None]
+    if missing:
+        parser.error("several processes need --coordinator, --num-processes and --process-id "
+                     f"together; missing {', '.join(missing)}")
+    host, _, port = args.coordinator.rpartition(":")
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        parser.error(f"--coordinator must be HOST:PORT (e.g. 10.0.0.1:12345), got "
+                     f"{args.coordinator!r}")
+    if args.num_processes < 1:
+        parser.error(f"--num-processes must be >= 1, got {args.num_processes}")
+    if not 0 <= args.process_id < args.num_processes:
+        parser.error(f"--process-id must be in 0..{args.num_processes - 1}, got "
+                     f"{args.process_id}")
+    return args.num_processes
+
+
+def init_distributed(coordinator: str, num_processes: int, process_id: int) -> None:
+    """Join a multi-process run (`jax.distributed.initialize`), before JAX touches a device.
+
+    Then `jax.devices()` lists every process's devices and Brax PPO's pmapped epoch spans
+    them all (gradients and observation statistics averaged across processes); each
+    process steps `num_envs / process_count` envs on its own devices. On CPU the
+    cross-process collectives are gloo's (jax's default `jax_cpu_collectives_implementation`).
+    """
+    jax.distributed.initialize(coordinator_address=coordinator, num_processes=num_processes,
+                               process_id=process_id)
 
 
 def main(argv: list[str] | None = None, prog: str = "train.py") -> int:
@@ -1022,6 +1161,20 @@ def main(argv: list[str] | None = None, prog: str = "train.py") -> int:
         parser.error(f"--time-budget must be a number of seconds > 0, got {args.time_budget}")
     if args.ablation not in ABLATIONS:
         parser.error(f"unknown ablation {args.ablation!r}; valid: {', '.join(ABLATIONS)}")
+    if args.devices is not None and args.devices <= 0:
+        parser.error(f"--devices must be > 0 (leave it out for all local devices), got "
+                     f"{args.devices}")
+    processes = _check_distributed_args(parser, args)
+    if processes > 1:
+        if args.time_budget is not None:
+            parser.error("--time-budget needs a single process: only process 0 sees the "
+                         "checkpoints, and it cannot tell the others to stop")
+        if args.resume and not args.run_dir:
+            parser.error("--resume with several processes needs --run-dir (the same directory, "
+                         "readable by every process)")
+        # Before anything touches a JAX device (the backend is created on first use).
+        init_distributed(args.coordinator, args.num_processes, args.process_id)
+    lead = jax.process_index() == 0
     try:
         if args.resume:
             if args.run_dir:
@@ -1039,7 +1192,8 @@ def main(argv: list[str] | None = None, prog: str = "train.py") -> int:
                              + ", ".join(changed + (["--ablation"] if args.ablation != "full"
                                                     else []))
                              + " (only --timesteps may extend the run)")
-            cfg, checkpoint = prepare_run(run_dir, None, resume=True, timesteps=args.timesteps)
+            cfg, checkpoint = prepare_run(run_dir, None, resume=True, timesteps=args.timesteps,
+                                          devices=args.devices)
             if args.terrain and args.terrain != cfg.env.terrain.kind:
                 parser.error(f"--terrain {args.terrain} but {run_dir} trains "
                              f"{cfg.env.terrain.kind}")
@@ -1049,11 +1203,12 @@ def main(argv: list[str] | None = None, prog: str = "train.py") -> int:
                              + ", ".join(terrain.TERRAINS))
             on_cpu = backend() == "cpu"
             cfg = resolve_config(args.terrain, overrides, args.num_envs, args.timesteps,
-                                 args.seed, args.ablation, on_cpu=on_cpu)
+                                 args.seed, args.ablation, on_cpu=on_cpu, devices=args.devices)
             run_dir = pathlib.Path(args.run_dir) if args.run_dir else default_run_dir(args.terrain)
-            prepare_run(run_dir, cfg, resume=False)
+            if lead:  # the other processes write nothing (and may see the lead's new dir)
+                prepare_run(run_dir, cfg, resume=False)
             checkpoint = None
-            if on_cpu:
+            if on_cpu and lead:
                 print(f"no accelerator (jax backend: cpu): small CPU configuration "
                       f"({cfg.ppo.num_envs} envs, {cfg.ppo.num_timesteps:,} steps); "
                       "see --help to change it", file=sys.stderr, flush=True)
