@@ -497,10 +497,10 @@ def _moment_frames(env: BipedEnv, poses: np.ndarray, images: np.ndarray, variant
     return np.stack(frames)
 
 
-def depth_rollout(env: BipedEnv, times: Any, seed: int = 0, width: int = DEPTH_VIEW[0],
-                  height: int = DEPTH_VIEW[1]) -> DepthMoments:
+def guided_states(env: BipedEnv, times: Any, seed: int = 0) -> Iterator[tuple[Any, bool]]:
     """Walk the env's path with zero action and the guide fully on (the guide carries the
-    robot along); the depth image and a 3D view at each of `times` (s, ascending)."""
+    robot along): (state, ended by then) at each of `times` (s, ascending, rounded to
+    control steps)."""
     import jax
     import jax.numpy as jnp
 
@@ -508,16 +508,28 @@ def depth_rollout(env: BipedEnv, times: Any, seed: int = 0, width: int = DEPTH_V
     if times.size == 0 or np.any(times < 0) or np.any(np.diff(times) < 0):
         raise ValueError(f"times must be ascending and >= 0, got {times.tolist()}")
     steps = np.round(times * env.cfg.sim.control_hz).astype(int)
-    reset, advance, render = _guided_walk(env)
+    reset, advance, _ = _guided_walk(env)
     state = reset(jax.random.PRNGKey(seed), guided_levels(env))
     ended = jnp.bool_(False)
-    done_steps, out = 0, {"depth": [], "poses": [], "ended": [], "progress": []}
+    done_steps = 0
     for n in steps:
         state, ended = advance(state, jnp.int32(n - done_steps), ended)
         done_steps = n
+        yield state, bool(ended)
+
+
+def depth_rollout(env: BipedEnv, times: Any, seed: int = 0, width: int = DEPTH_VIEW[0],
+                  height: int = DEPTH_VIEW[1]) -> DepthMoments:
+    """Walk the env's path with zero action and the guide fully on (the guide carries the
+    robot along); the depth image and a 3D view at each of `times` (s, ascending)."""
+    times = np.asarray(times, np.float64).reshape(-1)
+    steps = np.round(times * env.cfg.sim.control_hz).astype(int)
+    render = _guided_walk(env)[2]
+    out: dict[str, list] = {"depth": [], "poses": [], "ended": [], "progress": []}
+    for state, ended in guided_states(env, times, seed):
         out["depth"].append(np.asarray(render(state.pipeline_state))[..., 0])
         out["poses"].append(np.asarray(state.pipeline_state.qpos, np.float64))
-        out["ended"].append(bool(ended))
+        out["ended"].append(ended)
         out["progress"].append(float(state.info["env"].progress))
     info = state.info["env"]
     depth, poses = np.stack(out["depth"]), np.stack(out["poses"])

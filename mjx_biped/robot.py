@@ -17,6 +17,7 @@ JOINTS_PER_LEG = ("hip_yaw", "hip_roll", "hip_pitch", "knee", "ankle_pitch", "an
 JOINT_NAMES = tuple(f"{s}_{j}" for s in SIDES for j in JOINTS_PER_LEG)
 SOLE_CORNERS = ("front_left", "front_right", "back_left", "back_right")
 SOLE_NAMES = tuple(f"{s}_sole_{c}" for s in SIDES for c in SOLE_CORNERS)
+FOOT_BODIES = tuple(f"{s}_foot" for s in SIDES)  # each holds its foot box and four soles
 BASE_BODY = "base"
 ROOT_JOINT = "root"
 TERRAIN_GEOM = "terrain"
@@ -35,6 +36,12 @@ def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
     if i < 0:
         raise ValueError(f"the model has no {kind.name[6:].lower()} named {name!r}")
     return i
+
+
+def foot_geoms(model: mujoco.MjModel) -> tuple[np.ndarray, ...]:
+    """Geom ids of each foot body (FOOT_BODIES order: right, then left)."""
+    bodies = [_id(model, mujoco.mjtObj.mjOBJ_BODY, n) for n in FOOT_BODIES]
+    return tuple(np.flatnonzero(model.geom_bodyid == b).astype(np.int32) for b in bodies)
 
 
 @dataclasses.dataclass(frozen=True)
