@@ -76,7 +76,10 @@ class Coverage:
         return np.all(self.foot_ahead < DRAGGED, axis=1)
 
     def summary(self) -> dict[str, Any]:
+        both = np.all(self.feet, axis=1)
         return {"moments": len(self.times), "both_feet": self.both_feet,
+                "both_feet_n": int(both.sum()),
+                "both_feet_dragged_n": int(both[self.dragged].sum()),
                 **{f"{s}_foot": float(np.mean(self.feet[:, i])) for i, s in enumerate(SIDES)},
                 "reach_min": float(self.reach.min()), "reach_median": float(np.median(self.reach)),
                 "reach_ahead": float(np.mean(self.reach >= AHEAD)),
@@ -212,7 +215,8 @@ def main(argv: list[str] | None = None) -> int:
               f"{s['right_foot']:6.1%} {s['left_foot']:5.1%} | {s['reach_min']:9.2f} "
               f"{s['reach_median']:7.2f} {s['reach_ahead']:6.1%} | "
               f"{s['foot_ahead_min']:+.2f}..{s['foot_ahead_max']:+.2f}                 | "
-              f"{s['dragged']:3d} {s['both_feet_walking']:6.1%}",
+              f"{s['dragged']:3d} {s['both_feet_walking']:6.1%} | both feet in {s['both_feet_n']}/"
+              f"{s['moments']}, {s['both_feet_dragged_n']}/{s['dragged']} of the dragged",
               flush=True)
         if args.per_moment:
             for k, t in enumerate(cov.times):

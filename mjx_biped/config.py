@@ -140,17 +140,25 @@ class DepthConfig:
 
     It follows the base in translation and yaw, with roll and pitch held fixed. The defaults
     put it 0.2 m ahead of and 0.1 m above the base origin (about 1.0 m above the ground),
-    pitched 65 deg down with a 100 deg vertical field of view: the bottom rows see behind
-    the rear foot (both feet in view), the top rows reach the 2 m range about 1.9 m ahead,
-    more than two 0.5 m steps (docs/depth.png shows it).
+    pitched 70 deg down with a 110 deg vertical field of view: its field spans 15 deg (top
+    edge) to 125 deg (bottom edge, 55 deg below the horizontal looking back) below the
+    horizontal ahead. On the guided zero-action walk, every 20 Hz image from 0.5 s on
+    (`python benchmarks/depth_coverage.py --terrain flat --difficulty 1`, and `--terrain
+    stairs --difficulty 10`; seed 0): both feet in view in 78 of 78 moments on flat d1 and in
+    123 of 158 on stairs d10: all 122 in which it walks, 1 of the 36 in which the guide drags
+    it down the second flight leaning forward with both ankles over 0.4 m (up to 0.75 m)
+    behind the base, where its own torso hides the feet from this mount. Terrain in range
+    at least 1.07 m ahead of the base at every moment (median 1.90 m on flat, 1.47 m on
+    stairs), more than two 0.5 m steps. The old 65 deg / 100 deg saw both feet in 24 of 78
+    and 26 of 158. benchmarks/RESULTS.md has the sweep; docs/depth.png shows the view.
     """
 
     enabled: bool = True
     width: int = 48  # pixels
     height: int = 48  # pixels
     hfov_deg: float = 60.0  # horizontal field of view
-    vfov_deg: float = 100.0  # vertical field of view
-    pitch_deg: float = 65.0  # optical axis below the horizontal
+    vfov_deg: float = 110.0  # vertical field of view
+    pitch_deg: float = 70.0  # optical axis below the horizontal
     offset: tuple[float, float, float] = (0.2, 0.0, 0.1)  # m from the base origin, heading frame
     near: float = 0.25  # m, depth 0 (closer reads 0)
     far: float = 2.0  # m, depth 1 (farther or no hit reads 1)
