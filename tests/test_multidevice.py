@@ -10,8 +10,8 @@ every epoch), so the test compares the replicated training state across devices 
 The same child checks the global curriculum mode's update under pmap on made-up levels.
 
 Two processes (`jax.distributed.initialize` over loopback, gloo collectives on CPU): two
-train.py processes with --coordinator/--num-processes/--process-id train a tiny run
-together; only process 0 writes the run directory.
+train.py processes with --coordinator/--num-processes/--process-id, two emulated devices
+each, train a tiny run together on the four; only process 0 writes the run directory.
 
 Each subprocess compiles Brax's training epoch (~1 min on 2 cores); one run of each kind
 serves all the assertions about it.
@@ -56,7 +56,8 @@ def _env(cache: pathlib.Path, devices: int | None = None) -> dict:
         flags += f" --xla_force_host_platform_device_count={devices}"
     # LLVM optimisation off: these tiny runs barely execute, and it saves compile time. The
     # persistent cache serves the second subprocess the evaluation rollout the first compiled
-    # (Brax's epoch holds host callbacks: JAX cannot cache it).
+    # (Brax's epoch holds host callbacks: JAX cannot cache it); XLA_FLAGS are part of its key,
+    # so both kinds of run emulate two devices.
     return {**os.environ, "JAX_PLATFORMS": "cpu", "PYTHONPATH": str(REPO),
             "JAX_COMPILATION_CACHE_DIR": str(cache),
             "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
@@ -253,7 +254,7 @@ def test_global_curriculum_is_shared_across_devices(two_devices: dict) -> None:
 
 @pytest.fixture(scope="module")
 def two_processes(tmp_path_factory: pytest.TempPathFactory, cache: pathlib.Path) -> dict:
-    """Two train.py processes (one CPU device each) training one run over loopback."""
+    """Two train.py processes (two emulated CPU devices each) train one run over loopback."""
     root = tmp_path_factory.mktemp("two_processes")
     run_dir = root / "run"
     port = _free_port()
@@ -261,7 +262,8 @@ def two_processes(tmp_path_factory: pytest.TempPathFactory, cache: pathlib.Path)
            "--no-progress", "--run-dir", str(run_dir), "--coordinator", f"127.0.0.1:{port}",
            "--num-processes", "2", *TINY, "num_evals=3"]
     logs = [open(root / f"p{i}.log", "w") for i in range(2)]
-    procs = [subprocess.Popen([*cmd, "--process-id", str(i)], cwd=REPO, env=_env(cache),
+    procs = [subprocess.Popen([*cmd, "--process-id", str(i)], cwd=REPO,
+                              env=_env(cache, devices=2),
                               stdout=logs[i], stderr=subprocess.STDOUT) for i in range(2)]
     try:
         codes = [p.wait(timeout=900) for p in procs]
@@ -282,7 +284,7 @@ def test_two_processes_train_one_run(two_processes: dict) -> None:
     from mjx_biped import training
 
     d, (lead, other) = two_processes["dir"], two_processes["logs"]
-    assert "(8 envs on 1 cpu device x 2 processes" in lead
+    assert "(8 envs on 2 cpu devices x 2 processes" in lead
     assert "run " not in other and "step " not in other and "done:" not in other
     assert training._finished_steps(d / "checkpoints") == [800, 1600]
     rows = [json.loads(x) for x in (d / "metrics.jsonl").read_text().splitlines()]
@@ -291,10 +293,10 @@ def test_two_processes_train_one_run(two_processes: dict) -> None:
     assert sorted(p.name for p in d.iterdir()) == ["checkpoints", "config.json", "curve.png",
                                                    "metrics.jsonl", "tb"]
     raw, levels, meta = training.read_checkpoint(d / "checkpoints" / f"{1600:012d}")
-    assert meta["curriculum_levels"]["num_envs"] == 8  # both processes' envs
+    assert meta["curriculum_levels"]["num_envs"] == 8  # all four devices' envs
     assert np.asarray(levels["difficulty"]).shape == (8,)
     count = raw["0"]["count"]
-    assert int(count["hi"]) * 2**32 + int(count["lo"]) == 1600  # both processes' steps
+    assert int(count["hi"]) * 2**32 + int(count["lo"]) == 1600  # all four devices' steps
 
 
 def test_cli_rejects_bad_device_and_process_flags(tmp_path: pathlib.Path,
