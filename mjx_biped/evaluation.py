@@ -472,6 +472,19 @@ def arg_positive_int(text: str) -> int:
     return value
 
 
+def arg_seed(text: str) -> int:
+    """argparse type: a random seed, an integer >= 0 (the terrain generator's seeds)."""
+    import argparse
+
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
+    return value
+
+
 def arg_newtons(text: str) -> float:
     """argparse type: a finite force >= 0 (N)."""
     import argparse

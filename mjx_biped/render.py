@@ -636,18 +636,18 @@ def build_parser() -> argparse.ArgumentParser:
                        help=f"rollouts (at most {evaluation.RECORD_TRIALS} are drawn)")
     video.add_argument("--perturb", type=evaluation.arg_newtons, default=0.0,
                        help="perturbation magnitude p in N (default 0)")
-    video.add_argument("--seed", type=int, default=0)
+    video.add_argument("--seed", type=evaluation.arg_seed, default=0)
     video.set_defaults(run=_video, parser=video)
     one = sub.add_parser("terrain", help="one terrain sample: rendered view + heightmap")
     one.add_argument("--terrain", choices=terrain.TERRAINS, required=True)
     one.add_argument("--difficulty", type=evaluation.arg_difficulty, default=10,
                      help="1..12 (default 10)")
     one.add_argument("--layout", choices=terrain.LAYOUTS, default="train")
-    one.add_argument("--seed", type=int, default=0)
+    one.add_argument("--seed", type=evaluation.arg_seed, default=0)
     one.add_argument("-o", "--out", required=True, help="PNG file to write")
     one.set_defaults(run=_terrain, parser=one)
     every = sub.add_parser("terrains", help="all five types at d1 and d10 (docs/terrains.png)")
-    every.add_argument("--seed", type=int, default=0)
+    every.add_argument("--seed", type=evaluation.arg_seed, default=0)
     every.add_argument("-o", "--out", required=True, help="PNG file to write")
     every.set_defaults(run=_terrain, parser=every)
     depth = sub.add_parser("depth", help="3D views and depth images along a guided walk "
@@ -656,7 +656,7 @@ def build_parser() -> argparse.ArgumentParser:
     depth.add_argument("--difficulty", type=evaluation.arg_difficulty, default=10,
                        help="1..12 (default 10)")
     depth.add_argument("--layout", choices=terrain.LAYOUTS, default="train")
-    depth.add_argument("--seed", type=int, default=0)
+    depth.add_argument("--seed", type=evaluation.arg_seed, default=0)
     depth.add_argument("--moments", type=evaluation.arg_positive_int, default=DEPTH_MOMENTS,
                        help=f"moments of the walk to show (default {DEPTH_MOMENTS})")
     depth.add_argument("-o", "--out", required=True, help="PNG file to write")

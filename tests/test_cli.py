@@ -120,13 +120,14 @@ def test_eval_bad_input(args, words, places, capsys) -> None:
     (["video", "{corrupt}", "--out", "{tmp}/missing/walk.mp4"], ["does not exist"]),
     (["video", "{corrupt}", "--out", "{tmp}/walk.mp4", "--difficulty", "99"], ["1..12"]),
     (["pictures"], ["invalid choice", "video"]),
+    (["terrain", "--terrain", "stairs", "--seed", "-1", "-o", "{tmp}/t.png"], ["--seed", ">= 0"]),
 ])
 def test_render_bad_input(args, words, places, capsys) -> None:
     before = _tree(places["tmp"])
     with pytest.raises(SystemExit) as exit_info:
         render.main(_fill(args, places))
     assert exit_info.value.code == 2
-    prog = "python -m mjx_biped.render" + (" video" if args[0] == "video" else "")
+    prog = "python -m mjx_biped.render" + (f" {args[0]}" if args[0] in ("video", "terrain") else "")
     _check_one_line(capsys.readouterr().err, prog, words)
     assert _tree(places["tmp"]) == before
 
