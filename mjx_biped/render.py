@@ -35,6 +35,7 @@ import mujoco
 import numpy as np
 
 from mjx_biped import curriculum, evaluation, sensing, terrain
+from mjx_biped import robot as robot_lib
 from mjx_biped.config import CurriculumStage
 from mjx_biped.env import BipedEnv, build_model
 
@@ -384,6 +385,7 @@ class DepthMoments:
     poses: np.ndarray  # (n, nq) qpos at each moment
     ended: np.ndarray  # (n,) bool: the episode had ended (fall or path end) by then
     progress: np.ndarray  # (n,) m along the path
+    feet: np.ndarray  # (n, H, W) bool: pixels whose nearest hit is a foot
 
 
 def depth_env(kind: str, difficulty: int, seed: int = 0, layout: str = "train") -> BipedEnv:
@@ -457,6 +459,25 @@ def _frustum_rays(env: BipedEnv, qpos: np.ndarray, image: np.ndarray
     return rays
 
 
+def _foot_pixels(env: BipedEnv, state: Any, image: np.ndarray) -> np.ndarray:
+    """(H, W) bool: the pixels of `image` (the state's depth image) that show a foot.
+
+    The camera's rays are cast against the robot's own geoms by plain MuJoCo (which names
+    the geom hit); a pixel shows a foot (`robot.foot_geoms`) where that hit is a foot and
+    no farther than the distance the image holds (so the terrain is not in front of it).
+    """
+    d = env.cfg.depth
+    model, data = env.to_mujoco(state)
+    origin, dirs = (np.asarray(a, np.float64) for a in env.depth_rays(state))
+    n = len(dirs)
+    geom, dist = np.zeros(n, np.int32), np.zeros(n)
+    mujoco.mj_multiRay(model, data, origin, np.ascontiguousarray(dirs).ravel(), None, 0, -1,
+                       geom, dist, None, n, 1e6)
+    shown = d.near + np.asarray(image, np.float64).ravel() * (d.far - d.near)
+    feet = np.isin(geom, np.concatenate(robot_lib.foot_geoms(model))) & (dist <= shown + 1e-3)
+    return feet.reshape(d.height, d.width)
+
+
 def _moment_camera(pos: np.ndarray, yaw: float) -> mujoco.MjvCamera:
     """A free camera behind and to the left of the base, looking a little ahead of it."""
     cam = mujoco.MjvCamera()
@@ -525,9 +546,10 @@ def depth_rollout(env: BipedEnv, times: Any, seed: int = 0, width: int = DEPTH_V
     times = np.asarray(times, np.float64).reshape(-1)
     steps = np.round(times * env.cfg.sim.control_hz).astype(int)
     render = _guided_walk(env)[2]
-    out: dict[str, list] = {"depth": [], "poses": [], "ended": [], "progress": []}
+    out: dict[str, list] = {"depth": [], "poses": [], "ended": [], "progress": [], "feet": []}
     for state, ended in guided_states(env, times, seed):
         out["depth"].append(np.asarray(render(state.pipeline_state))[..., 0])
+        out["feet"].append(_foot_pixels(env, state, out["depth"][-1]))
         out["poses"].append(np.asarray(state.pipeline_state.qpos, np.float64))
         out["ended"].append(ended)
         out["progress"].append(float(state.info["env"].progress))
@@ -536,12 +558,13 @@ def depth_rollout(env: BipedEnv, times: Any, seed: int = 0, width: int = DEPTH_V
     frames = _moment_frames(env, poses, depth, int(info.variant), int(info.row), width, height)
     return DepthMoments(times=steps / env.cfg.sim.control_hz, depth=depth, frames=frames,
                         poses=poses, ended=np.asarray(out["ended"]),
-                        progress=np.asarray(out["progress"]))
+                        progress=np.asarray(out["progress"]), feet=np.stack(out["feet"]))
 
 
 def depth_picture(moments: DepthMoments, near: float, far: float, out: str | pathlib.Path,
                   title: str = "") -> pathlib.Path:
-    """A PNG: one column per moment, the 3D view above the depth image (metres)."""
+    """A PNG: one column per moment, the 3D view above the depth image (metres, the feet
+    outlined in white)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -560,10 +583,14 @@ def depth_picture(moments: DepthMoments, near: float, far: float, out: str | pat
                       fontsize=9)
         im = bottom.imshow(near + moments.depth[k] * (far - near), cmap="viridis", vmin=near,
                            vmax=far, interpolation="nearest")
+        if moments.feet[k].any():
+            bottom.contour(moments.feet[k].astype(float), levels=[0.5], colors="white",
+                           linewidths=1.0)
         bottom.set_xticks([])
         bottom.set_yticks([])
         h, w = moments.depth[k].shape
-        bottom.set_title(f"{w}x{h} depth image at t = {moments.times[k]:.2f} s", fontsize=9)
+        bottom.set_title(f"{w}x{h} depth at t = {moments.times[k]:.2f} s (feet: white)",
+                         fontsize=9)
     fig.colorbar(im, ax=axes[1, :].tolist(), label="distance along the ray (m)",
                  fraction=0.03, pad=0.01, ticks=np.linspace(near, far, 8))
     if title:

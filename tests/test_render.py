@@ -85,6 +85,9 @@ def test_depth_rollout_walks_and_sees(walk):
     assert np.all(np.diff(walk.progress) > 0.2) and not walk.ended.any()
     # the robot's own legs are in view: the bottom rows hold pixels nearer than the ground
     assert walk.depth[:, -8:].min() < 0.25
+    # and its feet (outlined in the picture) once it walks
+    assert walk.feet.shape == walk.depth.shape and walk.feet.dtype == bool
+    assert walk.feet[1:].any(axis=(1, 2)).all()
 
 
 def test_depth_cli_writes_a_png(tmp_path, walk):
