@@ -549,13 +549,15 @@ def stage_marks(rows: list[dict]) -> dict[str, int]:
 
 
 def plot_curve(rows: list[dict], path: pathlib.Path, title: str) -> None:
-    """Distance percentage (with its 95% CI) and episode reward against env steps."""
+    """Distance percentage (with its 95% CI), episode reward and the curriculum levels (mean
+    terrain level d; guide level f and perturbation p / 1000 N) against env steps."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax_d, ax_r) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    fig, (ax_d, ax_r, ax_l) = plt.subplots(3, 1, figsize=(7, 8), sharex=True,
+                                           gridspec_kw={"height_ratios": (3, 3, 2)})
     ev = [r for r in rows if "eval/distance_pct" in r]
     if ev:
         steps = [r["step"] for r in ev]
@@ -571,13 +573,30 @@ def plot_curve(rows: list[dict], path: pathlib.Path, title: str) -> None:
     if tr:
         ax_r.plot([r["step"] for r in tr], [r["train/sum_reward"] for r in tr], "o-",
                   color="tab:orange")
+    lv = [r for r in rows if "levels/difficulty" in r]
+    ax_f = ax_l.twinx()
+    if lv:
+        steps = [r["step"] for r in lv]
+        ax_l.plot(steps, [r["levels/difficulty"] for r in lv], "o-", color="tab:purple",
+                  label="terrain level d")
+        ax_f.plot(steps, [r.get("levels/guide", np.nan) for r in lv], "s-", color="tab:green",
+                  label="guide f")
+        ax_f.plot(steps, [r.get("levels/perturb", np.nan) / 1000.0 for r in lv], "^-",
+                  color="tab:red", label="perturbation p / 1000 N")
+        handles = ax_l.get_legend_handles_labels()[0] + ax_f.get_legend_handles_labels()[0]
+        ax_l.legend(handles=handles, loc="center left", fontsize=7)
+    ax_l.set_ylabel("mean d")
+    ax_l.set_ylim(0, 12.5)
+    ax_f.set_ylabel("f, p / 1000 N")
+    ax_f.set_ylim(-0.05, 1.05)
+    ax_l.grid(alpha=0.3)
     for (label, step), color in zip(stage_marks(rows).items(), ("tab:green", "tab:red")):
-        for ax in (ax_d, ax_r):
+        for ax in (ax_d, ax_r, ax_l):
             ax.axvline(step, color=color, linestyle="--", linewidth=1)
         ax_d.annotate(label, (step, 95), color=color, fontsize=8, ha="left", va="top",
                       xytext=(3, 0), textcoords="offset points")
     ax_r.set_ylabel("training episode reward")
-    ax_r.set_xlabel("environment steps")
+    ax_l.set_xlabel("environment steps")
     ax_r.grid(alpha=0.3)
     fig.suptitle(title)
     fig.tight_layout()
