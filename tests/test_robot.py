@@ -150,3 +150,13 @@ def test_resolve_rejects_a_model_missing_a_name() -> None:
     spec.actuator("right_knee").name = "right_knee_motor"
     with pytest.raises(ValueError, match="right_knee"):
         R.resolve(spec.compile())
+
+
+def test_foot_geoms_are_each_foots_box_and_soles(scene: mujoco.MjModel) -> None:
+    robot = R.resolve(scene)
+    feet = R.foot_geoms(scene)
+    assert len(feet) == len(R.SIDES) == 2
+    for side, ids, soles in zip(R.SIDES, feet, robot.sole_geoms.reshape(2, 4)):
+        names = {_name(scene, mujoco.mjtObj.mjOBJ_GEOM, int(g)) for g in ids}
+        assert names == {f"{side}_foot", *(f"{side}_sole_{c}" for c in R.SOLE_CORNERS)}
+        assert set(soles.tolist()) <= set(ids.tolist())
