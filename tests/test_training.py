@@ -143,7 +143,7 @@ def test_smoke_run_directory(run: dict) -> None:
         assert np.isfinite(r["loss/policy_loss"]) and np.isfinite(r["loss/v_loss"])
 
     image = matplotlib.image.imread(d / "curve.png")
-    assert image.shape[:2] == (600, 700)  # 7 x 6 in at 100 dpi
+    assert image.shape[:2] == (800, 700)  # 7 x 8 in at 100 dpi: distance, reward, levels
     assert float(image[..., :3].std()) > 0.05  # not a blank canvas
 
     scalars = _tb_scalars(d / "tb")
