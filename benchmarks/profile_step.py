@@ -1,7 +1,7 @@
 """Where the environment step time goes: each part timed alone on the same batch of states.
 
-Parts (each vmapped over the batch and jitted on its own, median of `--repeats` calls of
-`--inner` repetitions inside one lax.fori_loop so dispatch is amortised):
+Parts (each vmapped over the batch and jitted on its own; median over `--repeats` of the
+mean time of `--inner` back-to-back calls):
   env step       the whole control step through the training wrapper (depth off)
   physics        mjx.step x substeps (collision, constraints, solver, integration)
   collision      mjx.collision alone (the sole-sphere / heightfield contacts)
@@ -38,22 +38,23 @@ import throughput  # noqa: E402  (for its commit helper)
 
 
 def _timed(fn: Callable, arg: Any, inner: int, repeats: int) -> tuple[float, float]:
-    """(compile s, median seconds per call of fn) with `inner` calls per jitted loop."""
+    """(compile s, median seconds per call of fn): `inner` dispatches per timed repeat.
 
-    @jax.jit
-    def loop(x):
-        # Feed the output back (same pytree) so XLA cannot hoist the work out of the loop.
-        return jax.lax.fori_loop(0, inner, lambda _, y: fn(y), x)
-
+    Separate dispatches rather than one loop inside jit: in a loop XLA hoists a part whose
+    inputs the loop does not change (collision on fixed positions) and times it once.
+    """
+    jitted = jax.jit(fn)
     t0 = time.perf_counter()
-    jax.block_until_ready(loop(arg))
+    jax.block_until_ready(jitted(arg))
     compile_s = time.perf_counter() - t0
     times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        jax.block_until_ready(loop(arg))
-        times.append(time.perf_counter() - t0)
-    return compile_s, statistics.median(times) / inner
+        for _ in range(inner):
+            out = jitted(arg)
+        jax.block_until_ready(out)
+        times.append((time.perf_counter() - t0) / inner)
+    return compile_s, statistics.median(times)
 
 
 def profile(kind: str, batch: int, inner: int, repeats: int, warm_steps: int) -> list[dict]:
@@ -96,13 +97,10 @@ def profile(kind: str, batch: int, inner: int, repeats: int, warm_steps: int) ->
         return jax.vmap(lambda x: mjx.solve(m, x))(d)
 
     def depth(d):
-        img = jax.vmap(env.render)(d)
-        # Make the loop carry depend on the image without changing the state's shape.
-        return d.replace(qpos=d.qpos + 0.0 * jnp.mean(img))
+        return jax.vmap(env.render)(d)
 
     def policy(o):
-        logits = net.policy_network.apply(normalizer, params, o)
-        return {**o, "state": o["state"] + 0.0 * jnp.mean(logits)}
+        return net.policy_network.apply(normalizer, params, o)
 
     parts = [
         ("env step", lambda s: wrapped.step(s, zero), state, 1.0),
