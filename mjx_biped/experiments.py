@@ -371,7 +371,8 @@ def build_parser() -> Any:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    # Intermixed: KEY=VALUE overrides may come after options (`main --terrain stairs a=1`).
+    args = parser.parse_intermixed_args(argv)
     # argparse puts KEY=VALUE words into `tables` too (both are positional): split them.
     words = list(args.tables) + list(args.overrides)
     tables = [w for w in words if "=" not in w]

@@ -70,6 +70,7 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path: pathlib.Path, capsys) ->
                         (["main", "--terrain", "moon"], ["invalid choice", "stairs"]),
                         (["main", "--trials", "0"], ["--trials", "positive integer"]),
                         (["main", "ppo.nope=1"], ["unknown config key"]),
+                        (["main", "--terrain", "flat", "ppo.nope=2"], ["unknown config key"]),
                         (["main", "--time-budget", "-1"], ["--time-budget", "> 0"])):
         with pytest.raises(SystemExit) as info:
             experiments.main([*argv, "--results", str(tmp_path / "r")])
