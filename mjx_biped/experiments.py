@@ -349,7 +349,7 @@ def build_parser() -> Any:
         formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Train and evaluate the rows of the paper's tables; write PAPER.md.",
         epilog=__doc__.split("\n\n", 1)[1])
-    parser.add_argument("tables", nargs="+", metavar="TABLE",
+    parser.add_argument("tables", nargs="*", metavar="TABLE",
                         help=f"{', '.join(TABLE_NAMES)}, or report (only rewrite PAPER.md)")
     parser.add_argument("--terrain", nargs="+", choices=terrain.TERRAINS,
                         default=list(terrain.TERRAINS), help="terrains (default: all five)")
@@ -371,12 +371,14 @@ def build_parser() -> Any:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    # Intermixed: KEY=VALUE overrides may come after options (`main --terrain stairs a=1`).
-    args = parser.parse_intermixed_args(argv)
-    # argparse puts KEY=VALUE words into `tables` too (both are positional): split them.
-    words = list(args.tables) + list(args.overrides)
-    tables = [w for w in words if "=" not in w]
-    overrides = [w for w in words if "=" in w]
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # KEY=VALUE overrides may stand anywhere (even after `--terrain a b`, whose nargs would
+    # swallow them): take them out before argparse sees the words.
+    overrides = [w for w in argv if "=" in w and not w.startswith("-")]
+    args = parser.parse_args([w for w in argv if w not in overrides])
+    tables = list(args.tables)
+    if not tables:
+        parser.error(f"name at least one table: {', '.join(TABLE_NAMES)}, or report")
     layout = Layout(pathlib.Path(args.results))
     if args.time_budget is not None and not args.time_budget > 0:
         parser.error(f"--time-budget must be a number of seconds > 0, got {args.time_budget}")
@@ -394,8 +396,7 @@ def main(argv: list[str] | None = None) -> int:
                                         args.timesteps, args.seeds[0], preset)
         except training.UsageError as e:
             parser.error(str(e))
-    command = "python -m mjx_biped.experiments " + " ".join(argv if argv is not None
-                                                             else sys.argv[1:])
+    command = "python -m mjx_biped.experiments " + " ".join(argv)
 
     def say(line: str) -> None:
         print(line, file=sys.stderr, flush=True)

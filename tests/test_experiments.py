@@ -67,6 +67,7 @@ def test_report_puts_ours_beside_the_papers() -> None:
 
 def test_bad_input_exits_2_and_writes_nothing(tmp_path: pathlib.Path, capsys) -> None:
     for argv, words in ((["table9"], ["unknown table", "ablations"]),
+                        ([], ["at least one table", "ablations"]),
                         (["main", "--terrain", "moon"], ["invalid choice", "stairs"]),
                         (["main", "--trials", "0"], ["--trials", "positive integer"]),
                         (["main", "ppo.nope=1"], ["unknown config key"]),
