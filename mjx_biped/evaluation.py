@@ -459,56 +459,40 @@ def arg_difficulty(text: str) -> int:
             f"must be an integer in {MIN_DIFFICULTY}..{MAX_DIFFICULTY}, got {text!r}") from None
 
 
-def arg_positive_int(text: str) -> int:
-    """argparse type: an integer > 0."""
+def _arg_checked(text: str, parse: Callable[[str], Any], ok: Callable[[Any], bool],
+                 wanted: str) -> Any:
+    """argparse type body: `parse(text)` if it parses and passes `ok`, else a one-line error
+    "must be <wanted>, got '<text>'"."""
     import argparse
 
     try:
-        value = int(text)
+        value = parse(text)
     except ValueError:
-        value = 0
-    if value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+        value = None
+    if value is None or not ok(value):
+        raise argparse.ArgumentTypeError(f"must be {wanted}, got {text!r}")
     return value
+
+
+def arg_positive_int(text: str) -> int:
+    """argparse type: an integer > 0."""
+    return _arg_checked(text, int, lambda v: v > 0, "a positive integer")
 
 
 def arg_seed(text: str) -> int:
     """argparse type: a random seed, an integer >= 0 (the terrain generator's seeds)."""
-    import argparse
-
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
-    return value
+    return _arg_checked(text, int, lambda v: v >= 0, "an integer >= 0")
 
 
 def arg_newtons(text: str) -> float:
     """argparse type: a finite force >= 0 (N)."""
-    import argparse
-
-    try:
-        value = float(text)
-    except ValueError:
-        value = -1.0
-    if not (value >= 0 and math.isfinite(value)):
-        raise argparse.ArgumentTypeError(f"must be a number of newtons >= 0, got {text!r}")
-    return value
+    return _arg_checked(text, float, lambda v: v >= 0 and math.isfinite(v),
+                        "a number of newtons >= 0")
 
 
 def arg_guide_level(text: str) -> float:
     """argparse type: a guide level in 0..1."""
-    import argparse
-
-    try:
-        value = float(text)
-    except ValueError:
-        value = -1.0
-    if not 0.0 <= value <= 1.0:
-        raise argparse.ArgumentTypeError(f"must be a guide level in 0..1, got {text!r}")
-    return value
+    return _arg_checked(text, float, lambda v: 0.0 <= v <= 1.0, "a guide level in 0..1")
 
 
 def build_parser(prog: str = "eval.py") -> Any:
