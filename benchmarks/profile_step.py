@@ -133,10 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--warm-steps", type=int, default=60, help="control steps walked first")
     p.add_argument("--json", help="write the rows as JSON here")
     args = p.parse_args(argv)
-    device = jax.devices()[0]
-    meta = {"device": getattr(device, "device_kind", str(device)),
-            "date": time.strftime("%Y-%m-%d"), "commit": throughput._commit(),
-            "command": " ".join(["python"] + sys.argv)}
+    meta = throughput.run_meta()
     print(json.dumps(meta), flush=True)
     rows = []
     for batch in args.batch:
@@ -147,8 +144,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"compile {r['compile_s']:.1f} s)", flush=True)
         rows += group
         if args.json:
-            with open(args.json, "w") as f:
-                json.dump({"meta": meta, "rows": rows}, f, indent=2)
+            throughput.write_rows(args.json, meta, rows)
     return 0
 
 

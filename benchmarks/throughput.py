@@ -18,7 +18,6 @@ import json
 import os
 import platform
 import statistics
-import subprocess
 import sys
 import time
 from typing import Any, Callable
@@ -110,14 +109,29 @@ def bench_humanoid(batch: int, n_steps: int, repeats: int, random: bool) -> dict
     }
 
 
-def _commit() -> str:
-    # The device machine gets a copy of the tree without .git: the caller passes the commit.
-    if os.environ.get("MJX_BIPED_COMMIT"):
-        return os.environ["MJX_BIPED_COMMIT"]
-    try:
-        return subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], text=True).strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+def run_meta() -> dict:
+    """What every benchmark's JSON records about the run: card, date, commit, command."""
+    from mjx_biped.experiments import commit_id
+
+    device = jax.devices()[0]
+    return {
+        "device": getattr(device, "device_kind", str(device)),
+        "backend": jax.default_backend(),
+        "date": time.strftime("%Y-%m-%d"),
+        "commit": commit_id(),
+        "jax": jax.__version__,
+        "python": platform.python_version(),
+        "command": " ".join(["python"] + sys.argv),
+    }
+
+
+def write_rows(path: str, meta: dict, rows: list[dict]) -> None:
+    """Rewrite the JSON file atomically (after every batch size, so a run cut short keeps
+    what it measured)."""
+    tmp = f"{path}.tmp"
+    with open(tmp, "w") as f:
+        json.dump({"meta": meta, "rows": rows}, f, indent=2)
+    os.replace(tmp, path)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -139,16 +153,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     random = args.actions == "random"
 
-    device = jax.devices()[0]
-    meta = {
-        "device": getattr(device, "device_kind", str(device)),
-        "backend": jax.default_backend(),
-        "date": time.strftime("%Y-%m-%d"),
-        "commit": _commit(),
-        "jax": jax.__version__,
-        "python": platform.python_version(),
-        "command": " ".join(["python"] + sys.argv),
-    }
+    meta = run_meta()
     print(json.dumps(meta))
     rows = []
     for batch in args.batch:
@@ -177,11 +182,8 @@ def main(argv: list[str] | None = None) -> int:
                      f"{r['ratio_per_substep']:.2f} per substep" if "ratio_per_substep" in r else ""),
                   flush=True)
         rows.extend(group)
-        if args.json:  # after every batch size, so a run cut short keeps what it measured
-            tmp = f"{args.json}.tmp"
-            with open(tmp, "w") as f:
-                json.dump({"meta": meta, "rows": rows}, f, indent=2)
-            os.replace(tmp, args.json)
+        if args.json:
+            write_rows(args.json, meta, rows)
     return 0
 
 

@@ -17,14 +17,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import pathlib
 import statistics
 import sys
 import tempfile
 import time
 
-import jax
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 import throughput  # noqa: E402  (the sibling benchmark: raw env and humanoid timings)
@@ -73,13 +71,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", help="write the rows as JSON here (after every batch size)")
     p.add_argument("overrides", nargs="*", help="TrainConfig overrides")
     args = p.parse_args(argv)
-    device = jax.devices()[0]
-    meta = {"device": getattr(device, "device_kind", str(device)),
-            "date": time.strftime("%Y-%m-%d"), "commit": throughput._commit(),
-            "command": " ".join(["python"] + sys.argv)}
+    meta = throughput.run_meta()
     print(json.dumps(meta), flush=True)
+    from mjx_biped import training
+
+    # The raw-env comparison runs the same env config the training run resolves to.
     env_overrides = [o.removeprefix("env.") for o in args.overrides if o.startswith("env.")]
-    depth = not any(o.replace(" ", "") == "env.depth.enabled=false" for o in args.overrides)
+    depth = training.resolve_config(args.terrain, args.overrides, on_cpu=False).env.depth.enabled
     rows = []
     for batch in args.batch:
         group = [bench_training(args.terrain, batch, args.epochs, args.updates, args.overrides)]
@@ -93,10 +91,7 @@ def main(argv: list[str] | None = None) -> int:
                   + (f"{sps:>11,.0f} env steps/s" if sps else "n/a"), flush=True)
         rows += group
         if args.json:
-            tmp = f"{args.json}.tmp"
-            with open(tmp, "w") as f:
-                json.dump({"meta": meta, "rows": rows}, f, indent=2)
-            os.replace(tmp, args.json)
+            throughput.write_rows(args.json, meta, rows)
     return 0
 
 

@@ -150,12 +150,14 @@ def presets_of(rows: list[Row]) -> list[str]:
     return list(dict.fromkeys(r.preset for r in rows))
 
 
-def _commit() -> str:
-    if os.environ.get("MJX_BIPED_COMMIT"):  # the device copy of the tree has no .git
+def commit_id() -> str:
+    """The commit being measured: MJX_BIPED_COMMIT where set (the device copy of the tree has
+    no .git), else git's short hash, with "-dirty" when the tree has uncommitted changes."""
+    if os.environ.get("MJX_BIPED_COMMIT"):
         return os.environ["MJX_BIPED_COMMIT"]
     try:
-        return subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], text=True,
-                                       stderr=subprocess.DEVNULL).strip()
+        return subprocess.check_output(["git", "describe", "--always", "--dirty", "--abbrev=7"],
+                                       text=True, stderr=subprocess.DEVNULL).strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
 
@@ -236,7 +238,7 @@ def evaluate_row(layout: Layout, kind: str, row: Row, seed: int, trials: int,
         "env_steps": step, "train_wall_s": float(meta.get("wall_s", 0.0)),
         "train_steps_per_s": _mean_sps(metrics),
         "num_envs": cfg.ppo.num_envs, "depth": cfg.env.depth.enabled,
-        "card": _card(), "commit": _commit(),
+        "card": _card(), "commit": commit_id(),
         "date": datetime.date.today().isoformat(),
         "command": command,
         "train_command": (f"python train.py --terrain {kind} --ablation {row.preset} "
