@@ -227,7 +227,7 @@ def evaluate_row(layout: Layout, kind: str, row: Row, seed: int, trials: int,
     result = evaluation.evaluate(policy, env, trials=trials, difficulty=row.difficulty,
                                  perturb=row.perturb, seed=seed)
     meta = training.read_checkpoint(run_dir)[2]
-    metrics = training.read_metrics(layout.run(kind, row.preset, seed) / "metrics.jsonl")
+    metrics = training.read_metrics(run_dir / "metrics.jsonl")
     record = {
         "label": row.label, "terrain": kind, "preset": row.preset, "seed": seed,
         "difficulty": row.difficulty, "perturb": row.perturb, "trials": trials,
@@ -366,6 +366,7 @@ def build_parser() -> Any:
     parser.add_argument("--results", default="results", help="results folder (default results/)")
     parser.add_argument("--no-train", action="store_true",
                         help="evaluate the runs that exist, train nothing")
+    # For --help only: main takes the KEY=VALUE words out of argv before parsing.
     parser.add_argument("overrides", nargs="*", default=[], metavar="KEY=VALUE",
                         help="TrainConfig overrides for new runs (e.g. ppo.learning_rate=1e-4)")
     return parser
