@@ -13,6 +13,7 @@ reaching the end. Everything else is the default config, depth camera included.
 
 from __future__ import annotations
 
+import os
 import pathlib
 from collections.abc import Callable
 
@@ -182,3 +183,22 @@ def fake_checkpoint(directory: pathlib.Path, step: int = 10) -> pathlib.Path:
                              {"difficulty": np.ones(4, np.int32)}, meta)
     manager.close()
     return directory / f"{step:012d}"
+
+
+def subprocess_env(cache: pathlib.Path, devices: int | None = None) -> dict:
+    """The environment of a CPU train.py / eval.py subprocess in the tests.
+
+    LLVM optimisation off: a third less compile time, and these tiny runs barely execute.
+    The persistent cache `cache` serves later subprocesses what earlier ones compiled (Brax's
+    epoch holds host callbacks, so JAX cannot cache that part). `devices` emulates that many
+    CPU devices; XLA_FLAGS are part of the cache key.
+    """
+    flags = os.environ.get("XLA_FLAGS", "")
+    if devices is not None:
+        flags += f" --xla_force_host_platform_device_count={devices}"
+    return {**os.environ, "JAX_PLATFORMS": "cpu",
+            "PYTHONPATH": str(pathlib.Path(__file__).resolve().parent.parent),
+            "JAX_COMPILATION_CACHE_DIR": str(cache),
+            "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+            "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "-1",
+            "XLA_FLAGS": (flags + " --xla_backend_optimization_level=0").strip()}

@@ -20,7 +20,6 @@ serves all the assertions about it.
 from __future__ import annotations
 
 import json
-import os
 import pathlib
 import socket
 import subprocess
@@ -28,6 +27,8 @@ import sys
 
 import numpy as np
 import pytest
+
+from conftest import subprocess_env
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 pytestmark = pytest.mark.filterwarnings("ignore:os.fork.. was called:RuntimeWarning")
@@ -48,21 +49,6 @@ PER_EPOCH = 800
 RESTORED = {"difficulty": [1, 2, 1, 2, 2, 1, 2, 1],
             "guide": [1.0, 0.9, 0.8, 0.7, 0.6, 0.5, 0.4, 0.3],
             "perturb": [50.0, 60.0, 70.0, 80.0, 90.0, 100.0, 110.0, 120.0]}
-
-
-def _env(cache: pathlib.Path, devices: int | None = None) -> dict:
-    flags = os.environ.get("XLA_FLAGS", "")
-    if devices is not None:
-        flags += f" --xla_force_host_platform_device_count={devices}"
-    # LLVM optimisation off: these tiny runs barely execute, and it saves compile time. The
-    # persistent cache serves the second subprocess the evaluation rollout the first compiled
-    # (Brax's epoch holds host callbacks: JAX cannot cache it); XLA_FLAGS are part of its key,
-    # so both kinds of run emulate two devices.
-    return {**os.environ, "JAX_PLATFORMS": "cpu", "PYTHONPATH": str(REPO),
-            "JAX_COMPILATION_CACHE_DIR": str(cache),
-            "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
-            "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "-1",
-            "XLA_FLAGS": (flags + " --xla_backend_optimization_level=0").strip()}
 
 
 def _free_port() -> int:
@@ -181,7 +167,8 @@ def two_devices(tmp_path_factory: pytest.TempPathFactory, cache: pathlib.Path) -
     """The two-device child's report and run directory."""
     out = tmp_path_factory.mktemp("two_devices")
     res = subprocess.run([sys.executable, __file__, "two-devices", str(out)], cwd=REPO,
-                         env=_env(cache, devices=2), capture_output=True, text=True,
+                         env=subprocess_env(cache, devices=2), capture_output=True,
+                         text=True,
                          timeout=900)
     assert res.returncode == 0, res.stderr[-4000:]
     return {"report": json.loads((out / "report.json").read_text()), "run": out / "run"}
@@ -263,7 +250,7 @@ def two_processes(tmp_path_factory: pytest.TempPathFactory, cache: pathlib.Path)
            "--num-processes", "2", *TINY, "num_evals=3"]
     logs = [open(root / f"p{i}.log", "w") for i in range(2)]
     procs = [subprocess.Popen([*cmd, "--process-id", str(i)], cwd=REPO,
-                              env=_env(cache, devices=2),
+                              env=subprocess_env(cache, devices=2),
                               stdout=logs[i], stderr=subprocess.STDOUT) for i in range(2)]
     try:
         codes = [p.wait(timeout=900) for p in procs]

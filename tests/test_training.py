@@ -30,6 +30,7 @@ from brax.training.acme import running_statistics, specs
 from mjx_biped import config as config_lib
 from mjx_biped import networks, rewards, training
 from mjx_biped.config import PPOConfig, TrainConfig
+from conftest import subprocess_env
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 # subprocess from a process that has JAX threads: fork+exec at once, which is safe
@@ -46,15 +47,6 @@ TINY = [
 ]
 TRAIN = [sys.executable, "train.py", "--terrain", "flat", "--timesteps", str(TIMESTEPS),
          "--no-progress", *TINY]
-
-
-def _env(cache: pathlib.Path) -> dict:
-    # LLVM optimisation off: a third less compile time; these tiny runs barely execute.
-    return {**os.environ, "JAX_PLATFORMS": "cpu", "JAX_COMPILATION_CACHE_DIR": str(cache),
-            "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
-            "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "-1",
-            "XLA_FLAGS": (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0"
-                          ).strip()}
 
 
 def _metrics(run: pathlib.Path) -> list[dict]:
@@ -90,7 +82,8 @@ def run(tmp_path_factory: pytest.TempPathFactory, cache: pathlib.Path) -> dict:
     root = tmp_path_factory.mktemp("train")
     run_dir = root / "flat-run"
     log = open(root / "first.log", "w")
-    proc = subprocess.Popen([*TRAIN, "--run-dir", str(run_dir)], cwd=REPO, env=_env(cache),
+    proc = subprocess.Popen([*TRAIN, "--run-dir", str(run_dir)], cwd=REPO,
+                            env=subprocess_env(cache),
                             stdout=log, stderr=subprocess.STDOUT)
     deadline = time.time() + 600
     steps: list[int] = []
@@ -106,7 +99,8 @@ def run(tmp_path_factory: pytest.TempPathFactory, cache: pathlib.Path) -> dict:
     killed = {"steps": training._finished_steps(run_dir / "checkpoints"),
               "rows": _metrics(run_dir), "returncode": proc.returncode}
     resumed = subprocess.run([*TRAIN[:2], "--resume", "--run-dir", str(run_dir), "--no-progress"],
-                             cwd=REPO, env=_env(cache), capture_output=True, text=True,
+                             cwd=REPO, env=subprocess_env(cache), capture_output=True,
+                             text=True,
                              timeout=600)
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     return {"dir": run_dir, "killed": killed, "resumed": resumed}
@@ -189,7 +183,7 @@ def test_eval_cli_on_the_checkpoint(run: dict, cache: pathlib.Path,
                                     tmp_path: pathlib.Path) -> None:
     """eval.py prints the distance percentage and writes the JSON and an MP4."""
     out_json, out_mp4 = tmp_path / "result.json", tmp_path / "walk.mp4"
-    env = {k: v for k, v in _env(cache).items() if k != "MUJOCO_GL"}
+    env = {k: v for k, v in subprocess_env(cache).items() if k != "MUJOCO_GL"}
     res = subprocess.run([sys.executable, "eval.py", str(run["dir"]), "--trials", "2",
                           "--json", str(out_json), "--video", str(out_mp4)],
                          cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
