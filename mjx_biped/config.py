@@ -247,6 +247,10 @@ class TrainConfig:
     eval_trials: int = 128  # trials per periodic evaluation (eval.py defaults to 500)
     eval_difficulty: int = 10
     time_budget_s: float = 0.0  # s of wall-clock for this call (compile included); 0 = none
+    # End the call at the first report whose periodic evaluation (guide off, eval_difficulty)
+    # reaches this distance percentage (train.py --stop-at; the time-to-score benchmark).
+    # 0 = none. Like time_budget_s it belongs to the call and may differ on every --resume.
+    stop_at_pct: float = 0.0
     ablation: str = "full"  # the curriculum preset this run trains with (train.py --ablation)
     eval_variants: int = 16  # random terrain samples in the evaluation grid (trials spread over them)
     eval_time_limit: float = 0.0  # s per evaluation episode; 0 = from the longest evaluation path

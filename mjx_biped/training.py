@@ -145,6 +145,9 @@ def validate(cfg: TrainConfig) -> TrainConfig:
             raise UsageError(f"{key} must be > 0, got {value}")
     if not (cfg.time_budget_s >= 0 and math.isfinite(cfg.time_budget_s)):
         raise UsageError(f"time_budget_s must be >= 0 seconds (0 = none), got {cfg.time_budget_s}")
+    if not 0 <= cfg.stop_at_pct <= 100:  # also rejects NaN
+        raise UsageError(f"stop_at_pct must be a distance percentage in 0..100 (0 = none), got "
+                         f"{cfg.stop_at_pct}")
     if (p.batch_size * p.num_minibatches) % p.num_envs:
         raise UsageError(
             f"ppo.batch_size * ppo.num_minibatches ({p.batch_size} * {p.num_minibatches}) must "
@@ -180,9 +183,10 @@ def _validate_devices(cfg: TrainConfig) -> None:
         # subset); choose the devices with CUDA_VISIBLE_DEVICES instead.
         raise UsageError(f"devices (--devices) is {cfg.devices}, but with {processes} processes "
                          f"each trains on all its local devices; valid: 0 or {local}")
-    if processes > 1 and cfg.time_budget_s > 0:
-        raise UsageError("time_budget_s (--time-budget) needs a single process: only process 0 "
-                         "sees the checkpoints, and it cannot tell the others to stop")
+    if processes > 1 and (cfg.time_budget_s > 0 or cfg.stop_at_pct > 0):
+        raise UsageError("time_budget_s (--time-budget) and stop_at_pct (--stop-at) need a "
+                         "single process: only process 0 sees the checkpoints, and it cannot "
+                         "tell the others to stop")
     used, _ = training_devices(cfg)
     total = used * processes
     where = f"{used} device{'s' if used > 1 else ''}" + (
@@ -742,7 +746,7 @@ def prepare_run(run_dir: pathlib.Path, cfg: TrainConfig | None, resume: bool,
     if devices is not None:
         saved = dataclasses.replace(saved, devices=devices)
     if jax.process_count() > 1:  # a per-call limit of an earlier single-process call
-        saved = dataclasses.replace(saved, time_budget_s=0.0)
+        saved = dataclasses.replace(saved, time_budget_s=0.0, stop_at_pct=0.0)
     validate(saved)
     params = params_from_checkpoint(raw, saved, meta)
     return saved, {"params": params, "levels": levels, "meta": meta, "step": int(meta["step"])}
@@ -795,6 +799,15 @@ class _TimeBudgetReached(Exception):
     """Raised from Brax's callback to end a run at its wall-clock budget (after a checkpoint)."""
 
 
+class _TargetReached(Exception):
+    """Raised from Brax's callback once an evaluation reaches stop_at_pct (after a checkpoint)."""
+
+
+def reached_target(distance_pct: float, stop_at_pct: float) -> bool:
+    """Whether a periodic evaluation's distance percentage ends the run (0 = no target)."""
+    return stop_at_pct > 0 and distance_pct >= stop_at_pct
+
+
 class _Run:
     """One call of Brax PPO and the callbacks that log, evaluate and checkpoint it.
 
@@ -820,6 +833,7 @@ class _Run:
         self.progress = Progress(self.plan.total, self.offset, cfg.env.terrain.kind,
                                  enabled=show_progress and self.lead)
         self.stopped_at: int | None = None  # step at which the time budget ended the run
+        self.target_at: int | None = None  # step whose evaluation reached stop_at_pct
         self.last_eval: dict | None = checkpoint["meta"].get("eval") if checkpoint else None
         self.t0 = self.t_mark = time.perf_counter()
         if not self.lead:
@@ -905,6 +919,10 @@ class _Run:
         save_checkpoint(self.manager, global_step, params, store,
                         self._meta(global_step, params, ev, row["wall_s"], levels is not None,
                                    len(store["difficulty"])))
+        if global_step < self.plan.total and reached_target(ev["distance_pct"],
+                                                            self.cfg.stop_at_pct):
+            self.target_at = global_step
+            raise _TargetReached
         now = time.perf_counter()
         if global_step < self.plan.total and over_budget(
                 now - self.t0, t_epoch + (now - self.t_mark), self.cfg.time_budget_s):
@@ -1005,6 +1023,9 @@ class _Run:
         except _TimeBudgetReached:
             self.say(f"time budget of {cfg.time_budget_s:g} s reached at step {self.stopped_at:,}"
                      f" (checkpoint saved); --resume continues toward {plan.total:,}")
+        except _TargetReached:
+            self.say(f"evaluation reached {self.last_eval['distance_pct']:.1f}% >= "
+                     f"{cfg.stop_at_pct:g}% at step {self.target_at:,} (checkpoint saved)")
         finally:
             self.pool.shutdown(wait=False, cancel_futures=True)
             self.progress.close()
@@ -1018,7 +1039,8 @@ class _Run:
                    "eval_distance_pct": None if last is None else last["distance_pct"],
                    "eval_success_rate": None if last is None else last["success_rate"],
                    "wall_s": time.perf_counter() - self.t0,
-                   "stopped_by_time_budget": self.stopped_at is not None}
+                   "stopped_by_time_budget": self.stopped_at is not None,
+                   "stopped_at_target": self.target_at is not None}
         self.say(f"done: {summary['steps']:,} env steps in {summary['wall_s']:.0f} s; eval "
                  "distance " + ("n/a" if last is None else f"{last['distance_pct']:.1f}%")
                  + f"; checkpoints in {self.run.checkpoints}")
@@ -1114,6 +1136,10 @@ def build_parser(prog: str = "train.py") -> Any:
     parser.add_argument("--time-budget", type=float, default=None, metavar="SECONDS",
                         help="end this call at the first checkpoint that would run past SECONDS "
                              "of wall-clock, compile included (time_budget_s; also with --resume)")
+    parser.add_argument("--stop-at", type=float, default=None, metavar="PCT",
+                        help="end this call at the first report whose evaluation (guide off, "
+                             "eval_difficulty) reaches PCT%% distance (stop_at_pct; also with "
+                             "--resume)")
     parser.add_argument("--devices", type=int, default=None, metavar="N",
                         help="local accelerators to train on (devices; default: all local "
                              "devices; also with --resume)")
@@ -1178,6 +1204,8 @@ def main(argv: list[str] | None = None, prog: str = "train.py") -> int:
             parser.error(f"{name} must be > 0, got {value}")
     if args.time_budget is not None and not (0 < args.time_budget < math.inf):
         parser.error(f"--time-budget must be a number of seconds > 0, got {args.time_budget}")
+    if args.stop_at is not None and not (0 < args.stop_at <= 100):
+        parser.error(f"--stop-at must be a distance percentage in (0, 100], got {args.stop_at}")
     if args.ablation not in ABLATIONS:
         parser.error(f"unknown ablation {args.ablation!r}; valid: {', '.join(ABLATIONS)}")
     if args.devices is not None and args.devices <= 0:
@@ -1185,8 +1213,8 @@ def main(argv: list[str] | None = None, prog: str = "train.py") -> int:
                      f"{args.devices}")
     processes = _check_distributed_args(parser, args)
     if processes > 1:
-        if args.time_budget is not None:
-            parser.error("--time-budget needs a single process: only process 0 sees the "
+        if args.time_budget is not None or args.stop_at is not None:
+            parser.error("--time-budget and --stop-at need a single process: only process 0 sees the "
                          "checkpoints, and it cannot tell the others to stop")
         if args.resume and not args.run_dir:
             parser.error("--resume with several processes needs --run-dir (the same directory, "
@@ -1235,6 +1263,8 @@ def main(argv: list[str] | None = None, prog: str = "train.py") -> int:
         parser.error(str(e))
     if args.time_budget is not None:  # a per-call limit: it may differ on every --resume
         cfg = dataclasses.replace(cfg, time_budget_s=args.time_budget)
+    if args.stop_at is not None:  # likewise per call
+        cfg = dataclasses.replace(cfg, stop_at_pct=args.stop_at)
     train(cfg, run_dir, resume=args.resume, checkpoint=checkpoint,
           show_progress=not args.no_progress)
     return 0

@@ -64,6 +64,9 @@ TRAIN_CASES = [
     (["--num-envs", "8"], ["--terrain is required", "flat"]),
     (["--terrain", "flat", "--time-budget", "0"], ["--time-budget", "> 0"]),
     (["--terrain", "flat", "time_budget_s=-1"], ["time_budget_s", ">= 0"]),
+    (["--terrain", "flat", "--stop-at", "0"], ["--stop-at", "(0, 100]"]),
+    (["--terrain", "flat", "--stop-at", "101"], ["--stop-at", "(0, 100]"]),
+    (["--terrain", "flat", "stop_at_pct=nan"], ["stop_at_pct", "0..100"]),
 ]
 
 EVAL_CASES = [

@@ -224,6 +224,12 @@ def test_time_budget_stops_before_an_overrunning_epoch() -> None:
     assert training.over_budget(200.0, 1.0, 150.0)
 
 
+def test_stop_at_target_after_the_first_evaluation_reaching_it() -> None:
+    assert not training.reached_target(99.0, 0.0)  # 0 = no target
+    assert not training.reached_target(57.5, 57.6)
+    assert training.reached_target(57.6, 57.6) and training.reached_target(80.0, 57.6)
+
+
 def test_plan_matches_brax_arithmetic() -> None:
     """Env steps per update round, per report and in total, as ppo.train computes them."""
     cfg = TrainConfig()
