@@ -3,17 +3,18 @@
 Trains one run (train.py's configuration, any KEY=VALUE overrides) with the periodic
 evaluation of every report (guide off, `eval_difficulty`, `eval_trials` trials) and stops at
 the first report whose evaluation reaches `--target` (TrainConfig.stop_at_pct) or when the
-wall-clock `--budget` would be overrun. The periodic evaluation uses fewer trials than the
-paper's 500, so the checkpoint it stopped at is evaluated again with `--trials` (500) and
-both figures are recorded:
+wall-clock `--budget` would be overrun. With `--keep-training` it goes on to the budget and
+still records the first report that reached the target (the last checkpoint is then the
+better policy). The periodic evaluation uses fewer trials than the paper's 500, so the
+checkpoint the run ended at is evaluated again with `--trials` (500); both are recorded:
 
     python benchmarks/time_to_score.py --terrain stairs --target 57.6 --budget 540 \
         --run-dir /tmp/tts-stairs --json tts.json num_evals=40
 
-Wall-clock counts from the start of training (compile included, Python start-up and the
-confirming evaluation not); `compile_s_estimate` estimates the training compile as the first epoch's
-time minus the median of the later ones. Numbers go to benchmarks/RESULTS.md with the card,
-date, commit and command written in the JSON.
+Wall-clock counts from the start of training (compile included; Python start-up and the
+confirming evaluation not). `compile_s_estimate` is the first epoch's time minus the median
+of the later ones. Numbers go to benchmarks/RESULTS.md with the card, date, commit and
+command the JSON records.
 """
 
 from __future__ import annotations
@@ -93,6 +94,12 @@ def build_parser() -> argparse.ArgumentParser:
                         help="trials of the confirming evaluation (default 500)")
     parser.add_argument("--ablation", default="full", metavar="NAME",
                         help=f"curriculum preset: {', '.join(training.ABLATIONS)}")
+    parser.add_argument("--keep-training", action="store_true",
+                        help="do not stop at the target: train to the budget (or the run's "
+                             "timesteps) and report the first report that reached it")
+    parser.add_argument("--no-confirm", action="store_true",
+                        help="skip the confirming evaluation (e.g. when the experiments "
+                             "command evaluates the same checkpoint next)")
     parser.add_argument("--run-dir", required=True, help="a new run directory")
     parser.add_argument("--json", required=True, help="where to write the result")
     parser.add_argument("overrides", nargs="*", metavar="KEY=VALUE",
@@ -116,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = training.resolve_config(args.terrain, args.overrides, ablation=args.ablation)
         cfg = dataclasses.replace(cfg, time_budget_s=args.budget,
-                                           stop_at_pct=args.target)
+                                  stop_at_pct=0.0 if args.keep_training else args.target)
         training.validate(cfg)
         training.prepare_run(run_dir, cfg, resume=False)
     except training.UsageError as e:
@@ -128,23 +135,28 @@ def main(argv: list[str] | None = None) -> int:
                   depth=cfg.env.depth.enabled, eval_difficulty=cfg.eval_difficulty,
                   budget_s=args.budget, overrides=list(args.overrides),
                   stopped_at_target=summary["stopped_at_target"])
-    # The checkpoint the run ended at (the hit, if reached) at the paper's trial count.
-    start = time.perf_counter()
-    policy, run_cfg = evaluation.load_policy(str(run_dir))
-    confirm = evaluation.evaluate(policy, evaluation.eval_env_for(run_cfg), trials=args.trials,
-                                  difficulty=cfg.eval_difficulty, seed=cfg.seed)
-    result["confirm"] = {**evaluation.public(confirm), "step": summary["steps"],
-                         "seconds": time.perf_counter() - start}
+    # The checkpoint the run ended at (the hit, if it stopped there) at the paper's trial count.
+    if not args.no_confirm:
+        start = time.perf_counter()
+        policy, run_cfg = evaluation.load_policy(str(run_dir))
+        confirm = evaluation.evaluate(policy, evaluation.eval_env_for(run_cfg),
+                                      trials=args.trials, difficulty=cfg.eval_difficulty,
+                                      seed=cfg.seed)
+        result["confirm"] = {**evaluation.public(confirm), "step": summary["steps"],
+                             "seconds": time.perf_counter() - start}
     write_rows(args.json, meta, [result])
-    c = result["confirm"]
-    print(f"{args.terrain}: target {args.target:g}% "
-          + (f"reached at {result['steps_to_target']:,} env steps, {result['wall_s_to_target']:.0f}"
-             f" s (periodic eval {result['periodic_eval_pct']:.1f}%)" if result["reached"]
-             else f"not reached in {result['last_wall_s']:.0f} s / {result['last_step']:,} steps"
-                  f" (best periodic {result['best_periodic_pct']}%)")
-          + f"; {args.trials}-trial eval of step {c['step']:,}: {c['distance_pct']:.1f}% "
-          f"(95% CI {c['distance_pct_ci95'][0]:.1f}-{c['distance_pct_ci95'][1]:.1f}); train {result['train_steps_per_s_median'] or 0:,.0f}"
-          f" steps/s, compile ~{result['compile_s_estimate'] or 0:.0f} s; {meta['device']}")
+    line = (f"{args.terrain}: target {args.target:g}% "
+            + (f"reached at {result['steps_to_target']:,} env steps, "
+               f"{result['wall_s_to_target']:.0f} s (periodic eval "
+               f"{result['periodic_eval_pct']:.1f}%)" if result["reached"]
+               else f"not reached in {result['last_wall_s']:.0f} s / {result['last_step']:,} "
+                    f"steps (best periodic {result['best_periodic_pct']}%)"))
+    if "confirm" in result:
+        c = result["confirm"]
+        line += (f"; {args.trials}-trial eval of step {c['step']:,}: {c['distance_pct']:.1f}% "
+                 f"(95% CI {c['distance_pct_ci95'][0]:.1f}-{c['distance_pct_ci95'][1]:.1f})")
+    print(line + f"; train {result['train_steps_per_s_median'] or 0:,.0f} steps/s, compile "
+          f"~{result['compile_s_estimate'] or 0:.0f} s; {meta['device']}")
     return 0
 
 

@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# One device call: the time-to-score benchmark (issue 8) on TERRAIN, training into the
+# experiments layout's run folder (results/runs/<terrain>/<ablation>-s0) so that
+# `python -m mjx_biped.experiments main --terrain <terrain> --no-train` evaluates the same
+# run for results/PAPER.md afterwards (issue 7), then packs results/ with only the latest
+# checkpoint of each run into $OUT/results.tgz, and the JSON beside it.
+#
+#   TERRAIN=stairs BUDGET=470 MJX_BIPED_COMMIT=$(git rev-parse --short HEAD) \
+#     bash benchmarks/gpu_time_to_score.sh --keep-training --no-confirm ppo.num_envs=1024
+#
+# Trailing words go to benchmarks/time_to_score.py (flags and KEY=VALUE overrides).
+set -u
+: "${OUT:?set OUT to the output folder}"
+TERRAIN=${TERRAIN:-stairs}
+BUDGET=${BUDGET:-470}
+TARGET=${TARGET:-57.6}
+ABLATION=${ABLATION:-full}
+EVAL_TABLES=${EVAL_TABLES:-main}
+RESULTS=${RESULTS:-results}
+RUN="$RESULTS/runs/$TERRAIN/$ABLATION-s0"
+mkdir -p "$RESULTS"
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$RESULTS/gpu.txt" 2>&1
+timeout $((BUDGET + 100)) python benchmarks/time_to_score.py --terrain "$TERRAIN" \
+  --target "$TARGET" --budget "$BUDGET" --ablation "$ABLATION" --run-dir "$RUN" \
+  --json "$OUT/time_to_score_$TERRAIN.json" "$@" > "$RESULTS/time_to_score-$TERRAIN.log" 2>&1
+echo "time_to_score rc=$?" >> "$RESULTS/time_to_score-$TERRAIN.log"
+# PAPER.md rows of the trained run (500 trials each) while the device time lasts.
+if [ -n "$EVAL_TABLES" ]; then
+  timeout "${EVAL_LIMIT:-120}" python -m mjx_biped.experiments $EVAL_TABLES --terrain "$TERRAIN" \
+    --no-train --results "$RESULTS" > "$RESULTS/experiment-$TERRAIN.log" 2>&1
+  echo "experiments rc=$?" >> "$RESULTS/experiment-$TERRAIN.log"
+fi
+for ck in "$RESULTS"/runs/*/*/checkpoints; do
+  [ -d "$ck" ] || continue
+  ls -1d "$ck"/[0-9]* 2>/dev/null | sort | head -n -1 | xargs -r rm -rf
+done
+tar czf "$OUT/results.tgz" "$RESULTS"
+tail -n 12 "$RESULTS/time_to_score-$TERRAIN.log" "$RESULTS/experiment-$TERRAIN.log" 2>/dev/null
