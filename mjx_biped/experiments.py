@@ -3,6 +3,7 @@
     python -m mjx_biped.experiments ablations --terrain stairs --time-budget 900
     python -m mjx_biped.experiments perturbations difficulty main
     python -m mjx_biped.experiments report            # only rewrite results/PAPER.md
+    python -m mjx_biped.experiments export --terrain stairs   # results -> policies/stairs
 
 A table is a list of rows; a row names a training preset (presets.py) and how it is
 evaluated (difficulty, perturbation). Rows that share a preset share its trained run, so the
@@ -16,6 +17,12 @@ Where things go (all under --results, default results/):
   curves/<terrain>-<preset>-s<seed>.png   the run's training curve with its stage marks
   PAPER.md                           every table, our number beside the paper's, rendered
                                      from all records present (so sessions add up)
+
+`export` copies the latest checkpoint of each terrain's "Stages 1, 2 and 3" run (preset full,
+the first --seeds) into policies/<terrain>/ (config.json, the checkpoint, metrics, curve,
+policy.json with its evaluation records and the commands, walk.png: frames of one evaluation
+trial) so `python eval.py policies/<terrain>` works on a fresh clone, and rewrites the table
+between the README's policy markers from every policies/*/policy.json.
 
 A run that exists is resumed (a run stopped by its time budget continues), one that is
 complete is not trained again, and an evaluation whose record matches the run's latest
@@ -340,6 +347,134 @@ def write_report(layout: Layout) -> pathlib.Path:
 
 
 # --------------------------------------------------------------------------------------
+# Pretrained policies.
+
+POLICY_PRESET = "full"  # the "Stages 1, 2 and 3" row: the policy users get
+README_BEGIN = "<!-- policies:begin (python -m mjx_biped.experiments export) -->"
+README_END = "<!-- policies:end -->"
+
+
+def export_policy(layout: Layout, kind: str, seed: int, policies: pathlib.Path,
+                  say: Callable[[str], None], frames: bool = True) -> dict | None:
+    """Copy the latest checkpoint of (kind, full, seed) into policies/<kind>; its policy.json.
+
+    None (and a message) when there is no finished run or it has no d10 record at that
+    checkpoint yet (evaluate it first: its numbers go with it). The folder is built beside
+    the old one and swapped in, so a failure leaves the old policy whole.
+    """
+    from mjx_biped import training
+
+    run_dir = layout.run(kind, POLICY_PRESET, seed)
+    try:
+        directory, step = training.find_checkpoint(run_dir)
+    except evaluation.CheckpointError as e:
+        say(f"{kind}: nothing to export ({e})")
+        return None
+    records = [r for r in load_records(layout) if r["terrain"] == kind
+               and r["preset"] == POLICY_PRESET and r["seed"] == seed and r["env_steps"] == step]
+    main_row = TABLES["main"][0]
+    if not any(r["difficulty"] == main_row.difficulty and not r["perturb"] for r in records):
+        say(f"{kind}: {run_dir} at step {step:,} has no d{main_row.difficulty} record; run "
+            f"`python -m mjx_biped.experiments main --terrain {kind} --no-train` first")
+        return None
+    policies.mkdir(parents=True, exist_ok=True)
+    out = policies / kind
+    tmp = policies / f".{kind}.tmp-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    try:
+        step_dir = next(c for c in directory.iterdir() if c.name.isdigit() and int(c.name) == step)
+        shutil.copytree(step_dir, tmp / "checkpoints" / step_dir.name)
+        for name in ("config.json", "metrics.jsonl", "curve.png"):
+            if (run_dir / name).exists():
+                shutil.copyfile(run_dir / name, tmp / name)
+        meta = training.read_checkpoint(tmp)[2]
+        main = next(r for r in records if r["difficulty"] == main_row.difficulty
+                    and not r["perturb"])
+        policy = {
+            "terrain": kind, "preset": POLICY_PRESET, "seed": seed, "env_steps": step,
+            "params_digest": meta["params_digest"], "train_wall_s": main["train_wall_s"],
+            "num_envs": main["num_envs"], "depth": main["depth"], "card": main["card"],
+            "trained_at_commit": main["commit"], "exported_at_commit": commit_id(),
+            "date": datetime.date.today().isoformat(), "source_run": str(run_dir),
+            "eval_command": f"python eval.py {out}",
+            "evaluations": [{k: r[k] for k in (
+                "label", "difficulty", "perturb", "trials", "distance_pct",
+                "distance_pct_ci95", "success_rate", "paper_distance_pct", "eval_command",
+                "command")} for r in sorted(records, key=lambda r: (r["perturb"],
+                                                                    r["difficulty"]))],
+        }
+        _write_json(tmp / "policy.json", policy)
+        if frames:
+            _walk_picture(tmp, kind, main, say)
+        if out.exists():
+            old = policies / f".{kind}.old-{os.getpid()}"
+            os.replace(out, old)
+            os.replace(tmp, out)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, out)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    size = sum(f.stat().st_size for f in out.rglob("*") if f.is_file())
+    say(f"{kind}: exported step {step:,} to {out} ({size / 1e6:.1f} MB): "
+        f"{main['distance_pct']:.1f}% at d{main['difficulty']}")
+    return policy
+
+
+def _walk_picture(folder: pathlib.Path, kind: str, main: dict, say: Callable[[str], None]
+                  ) -> None:
+    """walk.png: four moments of the first of three evaluation trials (needs OpenGL)."""
+    from mjx_biped import render
+
+    policy, cfg = evaluation.load_policy(str(folder))
+    env = evaluation.eval_env_for(cfg, main["difficulty"])
+    result = evaluation.evaluate(policy, env, trials=3, difficulty=main["difficulty"],
+                                 seed=main["seed"])
+    trials = result["_trials"]
+    try:
+        render.trial_strip(env, trials, folder / "walk.png", title=(
+            f"{kind}, d{main['difficulty']}, evaluation trial 0: "
+            f"{float(trials.distance_frac[0]) * 100:.0f}% of the path"))
+    except render.RenderError as e:
+        say(f"{kind}: no walk.png ({e})")
+
+
+def policies_table(policies: pathlib.Path) -> str:
+    """The README's table of the committed policies, from their policy.json files."""
+    lines = ["| terrain | d10 distance % (95% CI), 500 trials | paper | success | env steps | "
+             "train wall-clock | card | frames |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for path in sorted(policies.glob("*/policy.json")):
+        p = json.loads(path.read_text())
+        main = next((e for e in p["evaluations"] if e["difficulty"] == 10 and not e["perturb"]),
+                    None)
+        if main is None:
+            continue
+        lo, hi = main["distance_pct_ci95"]
+        walk = path.parent / "walk.png"
+        pic = f"![{p['terrain']}]({walk.as_posix()})" if walk.exists() else "-"
+        lines.append(
+            f"| {p['terrain']} | {main['distance_pct']:.1f} ({lo:.1f}-{hi:.1f}), "
+            f"{main['trials']} | {main['paper_distance_pct']} | {main['success_rate']:.2f} | "
+            f"{p['env_steps']:,} | {p['train_wall_s'] / 60:.1f} min | {p['card']} | {pic} |")
+    return "\n".join(lines)
+
+
+def update_readme(readme: pathlib.Path, table: str) -> bool:
+    """Rewrite the block between the README's policy markers; False if it has none."""
+    if not readme.exists():
+        return False
+    text = readme.read_text()
+    if README_BEGIN not in text or README_END not in text:
+        return False
+    head, rest = text.split(README_BEGIN, 1)
+    _, tail = rest.split(README_END, 1)
+    tmp = readme.with_name(f".{readme.name}.tmp-{os.getpid()}")
+    tmp.write_text(f"{head}{README_BEGIN}\n{table}\n{README_END}{tail}")
+    os.replace(tmp, readme)
+    return True
+
+
+# --------------------------------------------------------------------------------------
 # The command line.
 
 
@@ -352,7 +487,8 @@ def build_parser() -> Any:
         description="Train and evaluate the rows of the paper's tables; write PAPER.md.",
         epilog=__doc__.split("\n\n", 1)[1])
     parser.add_argument("tables", nargs="*", metavar="TABLE",
-                        help=f"{', '.join(TABLE_NAMES)}, or report (only rewrite PAPER.md)")
+                        help=f"{', '.join(TABLE_NAMES)}, or report (only rewrite PAPER.md), or "
+                             "export (copy trained policies to --policies)")
     parser.add_argument("--terrain", nargs="+", choices=terrain.TERRAINS,
                         default=list(terrain.TERRAINS), help="terrains (default: all five)")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0], help="seeds (default 0)")
@@ -364,6 +500,12 @@ def build_parser() -> Any:
     parser.add_argument("--time-budget", type=float, default=None, metavar="SECONDS",
                         help="wall-clock per training call (a stopped run resumes next time)")
     parser.add_argument("--results", default="results", help="results folder (default results/)")
+    parser.add_argument("--policies", default="policies",
+                        help="export: the policies folder (default policies/)")
+    parser.add_argument("--readme", default="README.md",
+                        help="export: the README whose policy table is rewritten")
+    parser.add_argument("--no-frames", action="store_true",
+                        help="export: skip walk.png (it needs OpenGL)")
     parser.add_argument("--no-train", action="store_true",
                         help="evaluate the runs that exist, train nothing")
     # For --help only: main takes the KEY=VALUE words out of argv before parsing.
@@ -385,6 +527,20 @@ def main(argv: list[str] | None = None) -> int:
     layout = Layout(pathlib.Path(args.results))
     if args.time_budget is not None and not args.time_budget > 0:
         parser.error(f"--time-budget must be a number of seconds > 0, got {args.time_budget}")
+    if "export" in tables:
+        if tables != ["export"]:
+            parser.error("export stands alone: evaluate first (e.g. main --no-train), then "
+                         "export")
+
+        def tell(line: str) -> None:
+            print(line, file=sys.stderr, flush=True)
+
+        policies = pathlib.Path(args.policies)
+        done = [export_policy(layout, kind, args.seeds[0], policies, tell,
+                              frames=not args.no_frames) for kind in args.terrain]
+        if update_readme(pathlib.Path(args.readme), policies_table(policies)):
+            print(f"rewrote the policy table in {args.readme}")
+        return 0 if any(done) else 1
     only_report = tables == ["report"]
     try:
         rows = [] if only_report else rows_of([t for t in tables if t != "report"])

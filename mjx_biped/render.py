@@ -226,6 +226,33 @@ def write_video(frames: list[np.ndarray], path: str | pathlib.Path, fps: int = V
     return path
 
 
+def trial_strip(env: BipedEnv, trials: evaluation.Trials, out: str | pathlib.Path,
+                 trial: int = 0, moments: int = 4, title: str = "") -> pathlib.Path:
+    """A PNG of one recorded trial at `moments` evenly spaced times (the README's frames)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not 0 <= trial < trials.poses.shape[0]:
+        raise RenderError(f"trial {trial} was not recorded (0..{trials.poses.shape[0] - 1})")
+    n_frames = max(int(trials.frames[trial]), 1)
+    picks = np.unique(np.linspace(0, n_frames - 1, moments).round().astype(int))
+    frames = render_poses(env, trials.poses[trial, picks], int(trials.variant[trial]))
+    fig, axes = plt.subplots(1, len(frames), figsize=(3.2 * len(frames), 2.1), squeeze=False)
+    for ax, frame, k in zip(axes[0], frames, picks):
+        ax.imshow(frame)
+        ax.set_title(f"t = {k * evaluation.RECORD_STRIDE / env.cfg.sim.control_hz:.1f} s",
+                     fontsize=9)
+        ax.axis("off")
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    out = pathlib.Path(out)
+    _save_figure(fig, out)
+    return out
+
+
 def video_of_trials(env: BipedEnv, trials: evaluation.Trials, path: str | pathlib.Path,
                     count: int | None = None, seconds: float = CLIP_SECONDS) -> pathlib.Path:
     """Render the recorded trials of an evaluation into an MP4."""

@@ -306,3 +306,29 @@ def test_experiments_evaluate_and_report_a_finished_run(run: dict, tmp_path: pat
     assert experiments.evaluate_row(layout, "flat", row, 0, 2, "again", said.append) == rec
     text = experiments.render_report(experiments.load_records(layout))
     assert f"{rec['distance_pct']:.1f} [" in text and "(99.9)" in text
+    # export: a self-contained policy folder that eval.py reads, and the README table
+    policies = tmp_path / "policies"
+    assert experiments.export_policy(layout, "gaps", 0, policies, said.append) is None
+    assert "nothing to export" in said[-1]
+    policy = experiments.export_policy(layout, "flat", 0, policies, said.append)
+    folder = policies / "flat"
+    assert policy["env_steps"] == TIMESTEPS and policy["evaluations"][0]["trials"] == 2
+    raw, _, meta = training.read_checkpoint(run["dir"])
+    assert policy["params_digest"] == meta["params_digest"]
+    assert training.find_checkpoint(folder)[1] == TIMESTEPS  # only the latest step copied
+    assert len(list((folder / "checkpoints").iterdir())) == 1
+    assert (folder / "walk.png").stat().st_size > 0 and (folder / "config.json").exists()
+    assert not list(policies.glob(".*"))  # no temporary folders left
+    loaded, cfg = training.load_checkpoint_policy(folder)
+    assert cfg == training.load_config(folder / "config.json")
+    obs = {"state": jnp.zeros((2, 51))}
+    orig, _ = training.load_checkpoint_policy(run["dir"])
+    assert np.allclose(loaded(obs, jax.random.PRNGKey(0)), orig(obs, jax.random.PRNGKey(0)))
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# x\n{experiments.README_BEGIN}\nold\n{experiments.README_END}\ntail\n")
+    assert experiments.update_readme(readme, experiments.policies_table(policies))
+    text = readme.read_text()
+    assert "old" not in text and text.endswith("tail\n")
+    assert f"| flat | {rec['distance_pct']:.1f} (" in text and "walk.png" in text
+    assert experiments.export_policy(layout, "flat", 0, policies, said.append)  # replaces
+    assert len(list(policies.iterdir())) == 1
