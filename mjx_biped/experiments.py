@@ -439,9 +439,10 @@ def _walk_picture(folder: pathlib.Path, kind: str, main: dict, say: Callable[[st
         say(f"{kind}: no walk.png ({e})")
 
 
-def policies_table(policies: pathlib.Path) -> str:
-    """The README's table of the committed policies, from their policy.json files."""
-    lines = ["| terrain | d10 distance % (95% CI), 500 trials | paper | success | env steps | "
+def policies_table(policies: pathlib.Path, base: pathlib.Path = pathlib.Path(".")) -> str:
+    """The README's table of the committed policies, from their policy.json files (pictures
+    linked relative to `base`, the README's folder)."""
+    lines = ["| terrain | d10 distance % (95% CI), trials | paper | success | env steps | "
              "train wall-clock | card | frames |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for path in sorted(policies.glob("*/policy.json")):
         p = json.loads(path.read_text())
@@ -451,7 +452,8 @@ def policies_table(policies: pathlib.Path) -> str:
             continue
         lo, hi = main["distance_pct_ci95"]
         walk = path.parent / "walk.png"
-        pic = f"![{p['terrain']}]({walk.as_posix()})" if walk.exists() else "-"
+        link = pathlib.Path(os.path.relpath(walk.resolve(), base.resolve())).as_posix()
+        pic = f"![{p['terrain']}]({link})" if walk.exists() else "-"
         lines.append(
             f"| {p['terrain']} | {main['distance_pct']:.1f} ({lo:.1f}-{hi:.1f}), "
             f"{main['trials']} | {main['paper_distance_pct']} | {main['success_rate']:.2f} | "
@@ -538,7 +540,8 @@ def main(argv: list[str] | None = None) -> int:
         policies = pathlib.Path(args.policies)
         done = [export_policy(layout, kind, args.seeds[0], policies, tell,
                               frames=not args.no_frames) for kind in args.terrain]
-        if update_readme(pathlib.Path(args.readme), policies_table(policies)):
+        readme = pathlib.Path(args.readme)
+        if update_readme(readme, policies_table(policies, readme.parent)):
             print(f"rewrote the policy table in {args.readme}")
         return 0 if any(done) else 1
     only_report = tables == ["report"]

@@ -72,13 +72,25 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path: pathlib.Path, capsys) ->
                         (["main", "--trials", "0"], ["--trials", "positive integer"]),
                         (["main", "ppo.nope=1"], ["unknown config key"]),
                         (["main", "--terrain", "flat", "ppo.nope=2"], ["unknown config key"]),
-                        (["main", "--time-budget", "-1"], ["--time-budget", "> 0"])):
+                        (["main", "--time-budget", "-1"], ["--time-budget", "> 0"]),
+                        (["main", "export"], ["export stands alone", "--no-train"])):
         with pytest.raises(SystemExit) as info:
             experiments.main([*argv, "--results", str(tmp_path / "r")])
         assert info.value.code == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and all(w in err[0] for w in words), err
     assert not (tmp_path / "r").exists()
+
+
+def test_export_with_nothing_trained_writes_nothing(tmp_path: pathlib.Path, capsys) -> None:
+    readme = tmp_path / "README.md"
+    readme.write_text(f"{experiments.README_BEGIN}\nold\n{experiments.README_END}\n")
+    code = experiments.main(["export", "--terrain", "stairs", "--results", str(tmp_path / "r"),
+                             "--policies", str(tmp_path / "p"), "--readme", str(readme)])
+    assert code == 1 and "stairs: nothing to export" in capsys.readouterr().err
+    assert not (tmp_path / "p" / "stairs").exists()
+    # an empty table (header only) replaces the old block
+    assert "old" not in readme.read_text() and "| terrain |" in readme.read_text()
 
 
 def test_report_only_with_no_records(tmp_path: pathlib.Path) -> None:

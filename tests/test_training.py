@@ -326,9 +326,9 @@ def test_experiments_evaluate_and_report_a_finished_run(run: dict, tmp_path: pat
     assert np.allclose(loaded(obs, jax.random.PRNGKey(0)), orig(obs, jax.random.PRNGKey(0)))
     readme = tmp_path / "README.md"
     readme.write_text(f"# x\n{experiments.README_BEGIN}\nold\n{experiments.README_END}\ntail\n")
-    assert experiments.update_readme(readme, experiments.policies_table(policies))
+    assert experiments.update_readme(readme, experiments.policies_table(policies, tmp_path))
     text = readme.read_text()
     assert "old" not in text and text.endswith("tail\n")
-    assert f"| flat | {rec['distance_pct']:.1f} (" in text and "walk.png" in text
+    assert f"| flat | {rec['distance_pct']:.1f} (" in text and "(policies/flat/walk.png)" in text
     assert experiments.export_policy(layout, "flat", 0, policies, said.append)  # replaces
     assert len(list(policies.iterdir())) == 1
