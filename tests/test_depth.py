@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import pathlib
+import sys
 
 import jax
 import jax.numpy as jnp
@@ -15,6 +17,10 @@ from mjx_biped import sensing, terrain
 from mjx_biped.config import EnvConfig
 from mjx_biped.env import OBS_DEPTH, make_env
 from mjx_biped.robot import JOINT_NAMES
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent / "benchmarks"))
+# The random poses and the mj_ray reference are the march benchmark's (one copy of each).
+import depth_march  # noqa: E402
 
 N_POSES = 3
 
@@ -29,54 +35,10 @@ def envs():
     return out
 
 
-def _posed_state(env, rng: np.random.Generator):
-    """A reset state moved to a random point along the path with a random yaw and legs."""
-    state = env.reset(jax.random.PRNGKey(int(rng.integers(1 << 30))))
-    grid = env.grid
-    n = int(grid.path_n[0, 0])
-    k = int(rng.integers(0, n))
-    x, y = grid.path[0, 0, k]
-    r = env.robot
-    qpos = np.array(state.pipeline_state.qpos)
-    ground = float(grid.height_at(np.array([x]), np.array([y]))[0])
-    qpos[r.root_qpos: r.root_qpos + 3] = [x, y, max(ground, 0.0) + 0.9 + rng.uniform(-0.05, 0.1)]
-    yaw = rng.uniform(-np.pi, np.pi)
-    roll, pitch = rng.uniform(-0.15, 0.15, 2)
-    quat = np.zeros(4)
-    mujoco.mju_euler2Quat(quat, np.array([roll, pitch, yaw]), "xyz")
-    qpos[r.root_qpos + 3: r.root_qpos + 7] = quat
-    lo, hi = r.joint_range[:, 0], r.joint_range[:, 1]
-    qpos[r.joint_qpos] = rng.uniform(lo * 0.5, hi * 0.5)
-    data = mjx.kinematics(env.mjx_model, state.pipeline_state.replace(qpos=jnp.asarray(qpos)))
-    return state.replace(pipeline_state=data)
-
-
-def _mj_ray_depth(env, state) -> np.ndarray:
-    """The same rays cast by plain MuJoCo (which does intersect heightfields), in metres."""
-    model, data = env.to_mujoco(state)
-    origin, dirs = (np.asarray(a, np.float64) for a in env.depth_rays(state))
-    gid = np.zeros(1, np.int32)
-    out = np.empty(len(dirs))
-    for i, d in enumerate(dirs):
-        dist = mujoco.mj_ray(model, data, origin, d, None, 1, -1, gid)
-        out[i] = dist if dist >= 0 else np.inf
-    cfg = env.cfg.depth
-    return np.clip(out, cfg.near, cfg.far)
-
-
 @pytest.mark.parametrize("kind", terrain.TERRAINS)
 def test_depth_matches_mj_ray_on_every_terrain(envs, kind):
-    env = envs[kind]
-    cfg = env.cfg.depth
-    render = jax.jit(env.render)
-    rng = np.random.default_rng(7)
-    agree = []
-    for _ in range(N_POSES):
-        state = _posed_state(env, rng)
-        ours = np.asarray(render(state.pipeline_state)).ravel() * (cfg.far - cfg.near) + cfg.near
-        ref = _mj_ray_depth(env, state)
-        agree.append(np.abs(ours - ref) < 0.01)
-    frac = np.mean(np.concatenate(agree))
+    """Random base poses along the path (benchmarks/depth_march.py's), every pixel."""
+    frac = depth_march.accuracy(envs[kind], N_POSES, seed=7)["within_1cm"]
     assert frac >= 0.99, f"{kind}: only {frac:.4f} of pixels within 1 cm of mj_ray"
 
 
