@@ -1,0 +1,68 @@
+"""How far the guide alone carries the robot: a zero-action policy at each guide level.
+
+Stage 2 of the curriculum lowers an env's guide level f by x0.65 per success. While the guide
+by itself still brings a zero-action robot to the path's end, those successes cost the policy
+nothing: they say how many of stage 2's advances come free, and where the policy has to take
+over. For each terrain and f, `--trials` episodes on the training layout at `--difficulty`
+(two artifacts, the training time limit, perturbations of the lowest level unless
+`--perturb`), zero actions, report the success rate and the mean percentage of the path.
+
+    python benchmarks/guide_alone.py --terrain flat stairs --guide 1 0.65 0.42 0.27 0.18 0.12
+"""
+
+from __future__ import annotations
+
+import pathlib
+import sys
+
+import jax.numpy as jnp
+
+HERE = pathlib.Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))  # throughput.run_meta / write_rows
+
+from mjx_biped import evaluation, terrain  # noqa: E402
+from mjx_biped.config import EnvConfig  # noqa: E402
+
+
+def zero_policy(obs: dict, key: object) -> jnp.ndarray:
+    """No action: only the guide (and gravity) move the robot."""
+    return jnp.zeros((obs["state"].shape[0], 12))
+
+
+def main(argv: list[str] | None = None) -> int:
+    from throughput import run_meta, write_rows
+
+    parser = evaluation.argument_parser(prog="guide_alone.py", description=__doc__.split("\n")[0])
+    parser.add_argument("--terrain", choices=terrain.TERRAINS, nargs="+",
+                        default=list(terrain.TERRAINS))
+    parser.add_argument("--difficulty", type=evaluation.arg_difficulty, default=10)
+    parser.add_argument("--guide", type=evaluation.arg_guide_level, nargs="+",
+                        default=[1.0, 0.65, 0.4225, 0.2746, 0.1785, 0.116, 0.0754])
+    parser.add_argument("--perturb", type=evaluation.arg_newtons, default=None,
+                        help="N (default: the training's lowest level, perturb.initial_magnitude)")
+    parser.add_argument("--trials", type=evaluation.arg_positive_int, default=32)
+    parser.add_argument("--seed", type=evaluation.arg_seed, default=0)
+    parser.add_argument("--json", default=None, help="write the rows here (atomically)")
+    args = parser.parse_args(argv)
+    cfg = EnvConfig()
+    perturb = cfg.perturb.initial_magnitude if args.perturb is None else args.perturb
+    meta, rows = run_meta(), []
+    print(f"{'terrain':8} {'guide':>6} {'success':>8} {'distance %':>10}")
+    for kind in args.terrain:
+        env = evaluation.make_eval_env(kind, args.difficulty, cfg, n_variants=4,
+                                       time_limit=cfg.termination.time_limit, layout="train")
+        for f in args.guide:
+            result = evaluation.evaluate(zero_policy, env, trials=args.trials,
+                                         difficulty=args.difficulty, perturb=perturb,
+                                         seed=args.seed, guide=f)
+            rows.append({"terrain": kind, "difficulty": args.difficulty, "guide": f,
+                         "perturb": perturb, **evaluation.public(result)})
+            print(f"{kind:8} {f:6.3f} {result['success_rate']:8.2f} "
+                  f"{result['distance_pct']:10.1f}", flush=True)
+            if args.json:
+                write_rows(args.json, meta, rows)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
