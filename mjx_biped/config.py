@@ -187,6 +187,11 @@ class CurriculumConfig:
     guide_threshold: float = 0.05  # below this f becomes 0 and stage 2 ends
     continuous_decay: float = 0.0  # >0: f <- f * this every episode in stage 2, success or not
     hold_guide: bool = False  # stage 2 keeps f at guide.initial_level (never decays, never ends)
+    # Not in the paper (0 = off, its rule): in stage 2, this many consecutive failures undo
+    # one decay (f <- min(f / guide_decay, guide.initial_level)). The guide alone carries a
+    # zero-action robot down to f = 0.27 on flat d10 (benchmarks/guide_alone.py), so those
+    # advances come free and an env can reach an f it never succeeds at; this steps back.
+    guide_recover_after: int = 0
     perturb_end: float = 1000.0  # N, p at the end of stage 3 (it starts at perturb.initial_magnitude)
     perturb_steps: int = 10  # linear advances from the initial magnitude to perturb_end
 

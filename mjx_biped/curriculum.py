@@ -11,7 +11,10 @@ the pure rule applied when that env's episode ends:
   stage 3 starts; stage 3 raises p in `perturb_steps` linear steps to `perturb_end`, then
   the curriculum is done;
 - a disabled stage is skipped; `continuous_decay` > 0 decays f every stage-2 episode
-  whatever the outcome (the paper's "continuous decay" ablation) instead of per advance.
+  whatever the outcome (the paper's "continuous decay" ablation) instead of per advance;
+- not in the paper, off by default: with `guide_recover_after` = n > 0, n consecutive
+  stage-2 failures undo one decay (f / guide_decay, at most the initial level). The streak
+  then counts failures as negative numbers (-1, -2, ...) so no extra state is needed.
 
 In the global mode (`mode="global"`) one set of levels is shared: the batch advances when a
 `global_fraction` of envs have met the streak (see `update_global`).
@@ -36,7 +39,8 @@ class Levels:
     guide: jax.Array  # float32, guide gain scale f in [0, 1]
     perturb: jax.Array  # float32, perturbation magnitude p (N)
     stage: jax.Array  # int32, a CurriculumStage
-    streak: jax.Array  # int32, consecutive successes at the current level
+    streak: jax.Array  # int32, consecutive successes at the current level (< 0: failures,
+    # counted only in stage 2 with curriculum.guide_recover_after)
 
 
 def validate(cfg: EnvConfig) -> None:
@@ -72,6 +76,12 @@ def validate(cfg: EnvConfig) -> None:
                         f"perturb.initial_magnitude ({p0})")
     if c.perturb_steps < 1:
         problems.append(f"curriculum.perturb_steps must be >= 1, got {c.perturb_steps}")
+    if c.guide_recover_after < 0:
+        problems.append(f"curriculum.guide_recover_after must be >= 0 (0 = off), got "
+                        f"{c.guide_recover_after}")
+    elif c.guide_recover_after > 0 and c.mode != "per_env":
+        problems.append("curriculum.guide_recover_after works in the per_env mode only, got "
+                        f"mode {c.mode!r}")
     if problems:
         raise ValueError("; ".join(problems))
 
@@ -156,13 +166,29 @@ def _continuous(cfg: EnvConfig, levels: Levels, episodes: jax.Array | float = 1.
     )
 
 
+def _recover(cfg: EnvConfig, levels: Levels, old_streak: jax.Array, success: jax.Array
+             ) -> Levels:
+    """guide_recover_after = n: a stage-2 failure extends the (negative) failure count of the
+    streak before the episode; the n-th in a row undoes one decay and clears the count."""
+    c = cfg.curriculum
+    failed_in_guide = (levels.stage == CurriculumStage.GUIDE) & ~success
+    failures = jnp.where(failed_in_guide, jnp.minimum(old_streak, 0) - 1, levels.streak)
+    back = failures <= -c.guide_recover_after
+    f = jnp.minimum(levels.guide / c.guide_decay, cfg.guide.initial_level)
+    return levels.replace(guide=jnp.where(back, f, levels.guide).astype(jnp.float32),
+                          streak=jnp.where(back, 0, failures).astype(jnp.int32))
+
+
 def update(cfg: EnvConfig, levels: Levels, success: jax.Array) -> Levels:
     """The rule applied at the end of one env's episode (per-env mode)."""
-    streak = jnp.where(success, levels.streak + 1, 0)
-    met = streak >= cfg.curriculum.successes_to_advance
+    c = cfg.curriculum
+    streak = jnp.where(success, jnp.maximum(levels.streak, 0) + 1, 0)
+    met = streak >= c.successes_to_advance
     advanced = advance(cfg, levels)
     new = jax.tree_util.tree_map(lambda a, b: jnp.where(met, a, b), advanced, levels)
     new = new.replace(streak=jnp.where(met, 0, streak).astype(jnp.int32))
+    if c.guide_recover_after > 0 and not c.hold_guide and c.continuous_decay <= 0:
+        new = _recover(cfg, new, levels.streak, success)
     return _continuous(cfg, new)
 
 

@@ -68,6 +68,39 @@ def test_scripted_success_climbs_all_stages_in_order():
     assert as_tuple(levels)[:4] == (10, 0.0, 1000.0, D)
 
 
+RECOVER = dataclasses.replace(CFG, curriculum=dataclasses.replace(CFG.curriculum,
+                                                                  guide_recover_after=3))
+update_recover = jax.jit(lambda levels, success: curriculum.update(RECOVER, levels, success))
+# guide_recover_after=3 (off by default): failures in stage 2 count down; the third undoes a decay
+RECOVER_CASES = [
+    ((10, 0.4225, 50.0, G, 0), False, (10, 0.4225, 50.0, G, -1)),
+    ((10, 0.4225, 50.0, G, 2), False, (10, 0.4225, 50.0, G, -1)),  # a success streak ends
+    ((10, 0.4225, 50.0, G, -1), False, (10, 0.4225, 50.0, G, -2)),
+    ((10, 0.4225, 50.0, G, -2), False, (10, 0.65, 50.0, G, 0)),  # third failure: f / 0.65
+    ((10, 0.65, 50.0, G, -2), False, (10, 1.0, 50.0, G, 0)),
+    ((10, 1.0, 50.0, G, -2), False, (10, 1.0, 50.0, G, 0)),  # never above the initial level
+    ((10, 0.4225, 50.0, G, -2), True, (10, 0.4225, 50.0, G, 1)),  # a success starts a streak
+    ((10, 0.4225, 50.0, G, 2), True, (10, 0.274625, 50.0, G, 0)),  # advances as before
+    ((5, 1.0, 50.0, T, -0), False, (5, 1.0, 50.0, T, 0)),  # stage 1: failures not counted
+    ((5, 1.0, 50.0, T, 2), False, (5, 1.0, 50.0, T, 0)),
+    ((10, 0.0, 145.0, P, 1), False, (10, 0.0, 145.0, P, 0)),  # stage 3 neither
+]
+
+
+@pytest.mark.parametrize("before,success,after", RECOVER_CASES)
+def test_guide_recovery_table(before, success, after):
+    got = as_tuple(update_recover(lv(*before), jnp.bool_(success)))
+    assert got == pytest.approx(after, abs=1e-4)
+
+
+def test_guide_recovery_off_is_the_paper_rule():
+    """With the default (0) failures never move f: the table above without recovery."""
+    for before, success, _ in RECOVER_CASES:
+        base = as_tuple(update(lv(*before), jnp.bool_(success)))
+        if not success:
+            assert base[1] == pytest.approx(before[1]) and base[4] == 0
+
+
 def test_continuous_decay_ignores_outcome():
     cfg = presets.apply("continuous-decay", CFG)
     out = curriculum.update(cfg, lv(10, 1.0, 50.0, G, 0), jnp.bool_(False))
@@ -163,6 +196,7 @@ def test_unknown_preset_and_inconsistent_configs_raise():
         ("perturb_end", -5.0, "magnitudes must be >= 0"),
         ("successes_to_advance", 0, "successes_to_advance must be >= 1"),
         ("max_difficulty", 13, "max_difficulty must be in 1..12"),
+        ("guide_recover_after", -1, "guide_recover_after must be >= 0"),
     ]
     for field, value, message in bad:
         cfg = dataclasses.replace(CFG, curriculum=dataclasses.replace(CFG.curriculum,
@@ -172,6 +206,9 @@ def test_unknown_preset_and_inconsistent_configs_raise():
     cfg = dataclasses.replace(CFG, perturb=dataclasses.replace(CFG.perturb, initial_magnitude=-1.0))
     with pytest.raises(ValueError, match="magnitudes must be >= 0"):
         curriculum.validate(cfg)
+    glob = dataclasses.replace(RECOVER.curriculum, mode="global")
+    with pytest.raises(ValueError, match="per_env mode only"):
+        curriculum.validate(dataclasses.replace(CFG, curriculum=glob))
 
 
 def test_levels_logged_per_stage_and_stage_marks():
