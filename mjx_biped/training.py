@@ -924,8 +924,11 @@ class _Run:
             self.target_at = global_step
             raise _TargetReached
         now = time.perf_counter()
+        # The next epoch is taken to last as long as this one did, its evaluation and
+        # checkpoint included: now - t_mark (t_epoch is already inside it). After the first
+        # epoch that includes the compile, so the estimate errs long, never short.
         if global_step < self.plan.total and over_budget(
-                now - self.t0, t_epoch + (now - self.t_mark), self.cfg.time_budget_s):
+                now - self.t0, now - self.t_mark, self.cfg.time_budget_s):
             self.stopped_at = global_step
             raise _TimeBudgetReached
         self.t_mark = time.perf_counter()
