@@ -163,7 +163,10 @@ class DepthConfig:
     near: float = 0.25  # m, depth 0 (closer reads 0)
     far: float = 2.0  # m, depth 1 (farther or no hit reads 1)
     rate_hz: float = 20.0  # image updates per second (held in between)
-    march_samples: int = 80  # heightfield samples along each ray, near to far
+    # Heightfield samples along each ray, near to far. 48 (was 80): pixels within 1 cm of
+    # mj_ray at d10 99.30% (hurdles) to 99.71% (steps) against 99.66-99.91% at 80, and 22%
+    # less time per image on the CPU (benchmarks/depth_march.py; RESULTS.md).
+    march_samples: int = 48
     respawn_budget: int = 64  # images rendered per step for envs that respawn (wrapper)
 
     @property
