@@ -151,6 +151,7 @@ class DepthConfig:
     at least 1.07 m ahead of the base at every moment (median 1.90 m on flat, 1.47 m on
     stairs), more than two 0.5 m steps. The old 65 deg / 100 deg saw both feet in 24 of 78
     and 26 of 158. benchmarks/RESULTS.md has the sweep; docs/depth.png shows the view.
+    (Measured with 80 march samples; rerun at 48, commit 0c4ca92: the same figures.)
     """
 
     enabled: bool = True
