@@ -22,10 +22,5 @@ timeout $((BUDGET + 120)) python -m mjx_biped.experiments $TABLES --terrain "$TE
   --time-budget "$BUDGET" --trials "$TRIALS" --results "$RESULTS" "$@" \
   > "$RESULTS/experiment-$TERRAIN.log" 2>&1
 echo "experiments rc=$?" >> "$RESULTS/experiment-$TERRAIN.log"
-# Keep the latest checkpoint of each run: enough to resume and to evaluate.
-for ck in "$RESULTS"/runs/*/*/checkpoints; do
-  [ -d "$ck" ] || continue
-  ls -1d "$ck"/[0-9]* 2>/dev/null | sort | head -n -1 | xargs -r rm -rf
-done
-tar czf "$OUT/results.tgz" "$RESULTS"
+bash "$(dirname "$0")/pack_results.sh" "$RESULTS" "$OUT/results.tgz"
 tail -n 30 "$RESULTS/experiment-$TERRAIN.log"

@@ -30,9 +30,5 @@ if [ -n "$EVAL_TABLES" ]; then
     --no-train --results "$RESULTS" > "$RESULTS/experiment-$TERRAIN.log" 2>&1
   echo "experiments rc=$?" >> "$RESULTS/experiment-$TERRAIN.log"
 fi
-for ck in "$RESULTS"/runs/*/*/checkpoints; do
-  [ -d "$ck" ] || continue
-  ls -1d "$ck"/[0-9]* 2>/dev/null | sort | head -n -1 | xargs -r rm -rf
-done
-tar czf "$OUT/results.tgz" "$RESULTS"
+bash "$(dirname "$0")/pack_results.sh" "$RESULTS" "$OUT/results.tgz"
 tail -n 12 "$RESULTS/time_to_score-$TERRAIN.log" "$RESULTS/experiment-$TERRAIN.log" 2>/dev/null

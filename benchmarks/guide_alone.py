@@ -24,9 +24,11 @@ from mjx_biped import evaluation, terrain  # noqa: E402
 from mjx_biped.config import EnvConfig  # noqa: E402
 
 
-def zero_policy(obs: dict, key: object) -> jnp.ndarray:
+def zero_policy(action_size: int):
     """No action: only the guide (and gravity) move the robot."""
-    return jnp.zeros((obs["state"].shape[0], 12))
+    def policy(obs: dict, key: object) -> jnp.ndarray:
+        return jnp.zeros((obs["state"].shape[0], action_size))
+    return policy
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -52,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
         env = evaluation.make_eval_env(kind, args.difficulty, cfg, n_variants=4,
                                        time_limit=cfg.termination.time_limit, layout="train")
         for f in args.guide:
-            result = evaluation.evaluate(zero_policy, env, trials=args.trials,
+            result = evaluation.evaluate(zero_policy(env.action_size), env, trials=args.trials,
                                          difficulty=args.difficulty, perturb=perturb,
                                          seed=args.seed, guide=f)
             rows.append({"terrain": kind, "difficulty": args.difficulty, "guide": f,

@@ -354,6 +354,13 @@ README_BEGIN = "<!-- policies:begin (python -m mjx_biped.experiments export) -->
 README_END = "<!-- policies:end -->"
 
 
+def _main_record(records: list[dict]) -> dict | None:
+    """The record of the main table's row (d10, no perturbation) among a run's records."""
+    row = TABLES["main"][0]
+    return next((r for r in records if r["difficulty"] == row.difficulty
+                 and float(r["perturb"]) == row.perturb), None)
+
+
 def export_policy(layout: Layout, kind: str, seed: int, policies: pathlib.Path,
                   say: Callable[[str], None], frames: bool = True) -> dict | None:
     """Copy the latest checkpoint of (kind, full, seed) into policies/<kind>; its policy.json.
@@ -372,10 +379,10 @@ def export_policy(layout: Layout, kind: str, seed: int, policies: pathlib.Path,
         return None
     records = [r for r in load_records(layout) if r["terrain"] == kind
                and r["preset"] == POLICY_PRESET and r["seed"] == seed and r["env_steps"] == step]
-    main_row = TABLES["main"][0]
-    if not any(r["difficulty"] == main_row.difficulty and not r["perturb"] for r in records):
-        say(f"{kind}: {run_dir} at step {step:,} has no d{main_row.difficulty} record; run "
-            f"`python -m mjx_biped.experiments main --terrain {kind} --no-train` first")
+    main = _main_record(records)
+    if main is None:
+        say(f"{kind}: {run_dir} at step {step:,} has no d{TABLES['main'][0].difficulty} "
+            f"record; run `python -m mjx_biped.experiments main --terrain {kind} --no-train` first")
         return None
     policies.mkdir(parents=True, exist_ok=True)
     out = policies / kind
@@ -388,8 +395,6 @@ def export_policy(layout: Layout, kind: str, seed: int, policies: pathlib.Path,
             if (run_dir / name).exists():
                 shutil.copyfile(run_dir / name, tmp / name)
         meta = training.read_checkpoint(tmp)[2]
-        main = next(r for r in records if r["difficulty"] == main_row.difficulty
-                    and not r["perturb"])
         policy = {
             "terrain": kind, "preset": POLICY_PRESET, "seed": seed, "env_steps": step,
             "params_digest": meta["params_digest"], "train_wall_s": main["train_wall_s"],
@@ -443,11 +448,11 @@ def policies_table(policies: pathlib.Path, base: pathlib.Path = pathlib.Path("."
     """The README's table of the committed policies, from their policy.json files (pictures
     linked relative to `base`, the README's folder)."""
     lines = ["| terrain | d10 distance % (95% CI), trials | paper | success | env steps | "
-             "train wall-clock | card | frames |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "train wall-clock | card | frames |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
     for path in sorted(policies.glob("*/policy.json")):
         p = json.loads(path.read_text())
-        main = next((e for e in p["evaluations"] if e["difficulty"] == 10 and not e["perturb"]),
-                    None)
+        main = _main_record(p["evaluations"])
         if main is None:
             continue
         lo, hi = main["distance_pct_ci95"]
