@@ -17,6 +17,7 @@ import argparse
 import json
 import os
 import platform
+import shlex
 import statistics
 import sys
 import time
@@ -121,7 +122,7 @@ def run_meta() -> dict:
         "commit": commit_id(),
         "jax": jax.__version__,
         "python": platform.python_version(),
-        "command": " ".join(["python"] + sys.argv),
+        "command": shlex.join(["python"] + sys.argv),  # quoted: "" settings survive
     }
 
 

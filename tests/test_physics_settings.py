@@ -1,0 +1,67 @@
+"""benchmarks/physics_settings.py: its setting parser, the episode and drift arithmetic, and
+its bad-input errors (the rollouts are env.step's, tested in test_env)."""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent / "benchmarks"))
+import physics_settings  # noqa: E402
+
+REPO = pathlib.Path(__file__).resolve().parent.parent
+
+
+def test_settings_parse_into_checked_overrides() -> None:
+    assert physics_settings.parse_setting("") == []
+    assert physics_settings.parse_setting(" sim.solver_iterations=2  sim.ls_iterations=4 ") == [
+        "sim.solver_iterations=2", "sim.ls_iterations=4"]
+    assert physics_settings.label([]) == "defaults"
+    assert physics_settings.label(["sim.substeps=3"]) == "sim.substeps=3"
+    for setting in physics_settings.DEFAULT_SETTINGS + (physics_settings.DEFAULT_REFERENCE,):
+        physics_settings.parse_setting(setting)  # the shipped sweep is all valid keys
+    with pytest.raises(ValueError, match="KEY=VALUE"):
+        physics_settings.parse_setting("sim.substeps")
+    with pytest.raises(ValueError, match="sim.nope"):
+        physics_settings.parse_setting("sim.nope=3")
+
+
+def test_episode_summary_and_drift() -> None:
+    s = physics_settings.episode_summary(
+        success=np.array([1.0, 0.0, 1.0, 1.0]), fall=np.array([0.0, 1.0, 0.0, 0.0]),
+        frac=np.array([1.0, 0.2, 1.0, 1.0]), min_dist=np.array([-0.004, -0.010, 0.002, -0.002]))
+    assert s["success_rate"] == 0.75 and s["fall_rate"] == 0.25
+    assert s["distance_pct"] == pytest.approx(80.0)
+    # An env that never touched closer than +2 mm penetrated 0 mm, not -2 mm.
+    assert s["penetration_mean_m"] == pytest.approx((0.004 + 0.010 + 0.0 + 0.002) / 4)
+    assert s["penetration_max_m"] == pytest.approx(0.010)
+    a = np.zeros((2, 3))
+    b = np.array([[0.3, 0.4, 0.0], [0.0, 0.0, 1.0]])
+    assert physics_settings.drift(a, b) == pytest.approx((0.5 + 1.0) / 2)
+    assert physics_settings.drift(b, b) == 0.0
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--setting", "sim.nope=1"], ["unknown config key", "sim.nope"]),
+    (["--setting", "sim.substeps"], ["KEY=VALUE"]),
+    (["--reference", "sim.solver_iterations=x"], ["sim.solver_iterations"]),
+    (["--terrain", "ice"], ["--terrain", "stairs"]),
+    (["--batch", "0"], ["--batch"]),
+    (["--difficulty", "13"], ["--difficulty", "1..12"]),
+    (["--drift-steps", "100000"], ["--drift-steps", "the episode"]),
+])
+def test_bad_input_is_one_line_exit_2(args: list[str], words: list[str],
+                                      tmp_path: pathlib.Path) -> None:
+    out = tmp_path / "out.json"
+    proc = subprocess.run([sys.executable, "benchmarks/physics_settings.py", "--json", str(out),
+                           *args], cwd=REPO, capture_output=True, text=True,
+                          env={**os.environ, "JAX_PLATFORMS": "cpu"})
+    assert proc.returncode == 2, proc.stderr
+    lines = [x for x in proc.stderr.strip().splitlines() if "warp" not in x]
+    assert len(lines) == 1 and all(w in lines[0] for w in words), proc.stderr
+    assert not out.exists()
