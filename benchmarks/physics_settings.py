@@ -9,9 +9,11 @@ A setting is a list of EnvConfig overrides (`sim.solver_iterations=2 sim.ls_iter
                (the robot walks on the guide's forces alone), each up to the training time
                limit: success rate, mean % of the path, fall rate. A setting that makes the
                guide's walk fail changes what stage 1 and 2 of the curriculum can do.
-  penetration  the deepest a contact went into the ground (m, -min contact distance) over
-               those episodes: mean over envs of each env's deepest, and the maximum. Soles
-               that sink are what too few solver iterations or contact slots look like.
+  penetration  how far contacts go into the ground (m, -min contact distance), over those
+               episodes: the mean over envs and steps of each step's deepest contact (the
+               soles' sinking while they carry the robot) and the maximum over everything
+               (impacts: on stairs a toe stubbing a riser). Soles that sink are what too few
+               solver iterations, contact slots or too soft a contact look like.
   drift        base position after `--drift-steps` control steps against the reference
                setting's (mean over envs, m): how far the trajectory moves off the better
                solved one before chaos and falls dominate.
@@ -70,19 +72,18 @@ def label(overrides: Sequence[str]) -> str:
 
 
 def episode_summary(success: np.ndarray, fall: np.ndarray, frac: np.ndarray,
-                    min_dist: np.ndarray) -> dict:
+                    depth_sum: np.ndarray, depth_steps: np.ndarray, depth_max: np.ndarray) -> dict:
     """Per-env episode outcomes -> the row's guide-alone and penetration figures.
 
-    `min_dist`: each env's smallest contact distance over its episode (m; negative = inside
-    the ground).
+    `depth_sum` / `depth_steps`: per env, the sum over its episode's steps of that step's
+    deepest penetration (m, >= 0) and the number of steps; `depth_max`: its deepest.
     """
-    depth = np.maximum(-np.asarray(min_dist, float), 0.0)
     return {
         "success_rate": float(np.mean(success)),
         "fall_rate": float(np.mean(fall)),
         "distance_pct": float(100.0 * np.mean(frac)),
-        "penetration_mean_m": float(np.mean(depth)),
-        "penetration_max_m": float(np.max(depth)),
+        "penetration_mean_m": float(np.sum(depth_sum) / max(float(np.sum(depth_steps)), 1.0)),
+        "penetration_max_m": float(np.max(depth_max)),
     }
 
 
@@ -115,9 +116,12 @@ def guided_episodes(kind: str, overrides: Sequence[str], batch: int, difficulty:
         nxt = step(state, zero)
         keep = lambda a, b: jnp.where(done.reshape((-1,) + (1,) * (a.ndim - 1)), a, b)  # noqa: E731
         state = jax.tree_util.tree_map(keep, state, nxt)
-        dist = jnp.min(nxt.pipeline_state._impl.contact.dist, axis=-1)
+        depth = jnp.maximum(-jnp.min(nxt.pipeline_state._impl.contact.dist, axis=-1), 0.0)
+        run = ~done
         out = {
-            "min_dist": jnp.where(done, out["min_dist"], jnp.minimum(out["min_dist"], dist)),
+            "depth_sum": out["depth_sum"] + jnp.where(run, depth, 0.0),
+            "depth_steps": out["depth_steps"] + run,
+            "depth_max": jnp.where(run, jnp.maximum(out["depth_max"], depth), out["depth_max"]),
             "success": jnp.where(done, out["success"], nxt.metrics["success"]),
             "fall": jnp.where(done, out["fall"], nxt.metrics["fall"]),
             "frac": jnp.where(done, out["frac"], nxt.metrics["distance_frac"]),
@@ -129,7 +133,8 @@ def guided_episodes(kind: str, overrides: Sequence[str], batch: int, difficulty:
     @jax.jit
     def run(key):
         state = jax.vmap(env.reset_at)(jax.random.split(key, batch), levels)
-        out = {"min_dist": jnp.full(batch, jnp.inf), "success": jnp.zeros(batch),
+        out = {"depth_sum": jnp.zeros(batch), "depth_steps": jnp.zeros(batch),
+               "depth_max": jnp.zeros(batch), "success": jnp.zeros(batch),
                "fall": jnp.zeros(batch), "frac": jnp.zeros(batch),
                "drift_pos": jnp.zeros((batch, 3))}
         (_, _, out), _ = jax.lax.scan(body, (state, jnp.zeros(batch, bool), out),
@@ -138,7 +143,8 @@ def guided_episodes(kind: str, overrides: Sequence[str], batch: int, difficulty:
 
     t0 = time.perf_counter()
     out = jax.tree_util.tree_map(np.asarray, run(jax.random.PRNGKey(seed)))
-    return {**episode_summary(out["success"], out["fall"], out["frac"], out["min_dist"]),
+    return {**episode_summary(out["success"], out["fall"], out["frac"], out["depth_sum"],
+                              out["depth_steps"], out["depth_max"]),
             "episode_steps": n_steps, "rollout_s_with_compile": time.perf_counter() - t0,
             "drift_pos": out["drift_pos"]}
 

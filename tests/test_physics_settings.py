@@ -34,12 +34,13 @@ def test_settings_parse_into_checked_overrides() -> None:
 def test_episode_summary_and_drift() -> None:
     s = physics_settings.episode_summary(
         success=np.array([1.0, 0.0, 1.0, 1.0]), fall=np.array([0.0, 1.0, 0.0, 0.0]),
-        frac=np.array([1.0, 0.2, 1.0, 1.0]), min_dist=np.array([-0.004, -0.010, 0.002, -0.002]))
+        frac=np.array([1.0, 0.2, 1.0, 1.0]), depth_sum=np.array([0.02, 0.01, 0.0, 0.03]),
+        depth_steps=np.array([10, 5, 10, 15]), depth_max=np.array([0.004, 0.021, 0.0, 0.003]))
     assert s["success_rate"] == 0.75 and s["fall_rate"] == 0.25
     assert s["distance_pct"] == pytest.approx(80.0)
-    # An env that never touched closer than +2 mm penetrated 0 mm, not -2 mm.
-    assert s["penetration_mean_m"] == pytest.approx((0.004 + 0.010 + 0.0 + 0.002) / 4)
-    assert s["penetration_max_m"] == pytest.approx(0.010)
+    # Per step, not per env: 60 mm over 40 steps (the fallen env's short episode weighs less).
+    assert s["penetration_mean_m"] == pytest.approx(0.06 / 40)
+    assert s["penetration_max_m"] == pytest.approx(0.021)
     a = np.zeros((2, 3))
     b = np.array([[0.3, 0.4, 0.0], [0.0, 0.0, 1.0]])
     assert physics_settings.drift(a, b) == pytest.approx((0.5 + 1.0) / 2)
