@@ -1,44 +1,62 @@
 #!/usr/bin/env bash
-# The first learning result (issue 3) and the GPU throughput rows (issues 2, 5), in one
+# The GPU throughput rows (issues 2, 5) and the first learning result (issue 3), in one
 # device call of at most 10 minutes. Run from the repo root on the GPU machine, after the
 # preamble of ../shared/device/README.md, with OUT set (the device tool's output folder) and
 # MJX_BIPED_COMMIT set to the commit being measured (the device copy has no .git):
 #
 #   MJX_BIPED_COMMIT=$(git rev-parse --short HEAD) bash benchmarks/gpu_first_learning.sh
 #
-# Each stage has its own time limit and writes its log under a work folder, so a slow stage
-# costs only itself; at the end the folder is packed into $OUT/gpu_first_learning.tgz (the
-# device tool returns at most 8 files). TRAIN_BUDGET (s, compile included) sets the training
-# call's wall-clock.
+# Each stage has its own time limit and writes its log under a work folder, which is packed
+# into $OUT/gpu_first_learning.tgz after every stage (the device tool returns at most 8
+# files, and a call cut off at its limit still returns what was packed). The throughput
+# rows come first (their time is fixed); training gets what is left of TOTAL (s, the whole
+# call) after them and the two evaluations, compile included.
 set -u
 : "${OUT:?set OUT to the output folder}"
+START=$(date +%s)
 RESULT=$OUT
 OUT=${WORK:-/tmp/gpu_first_learning}
-mkdir -p "$OUT"
-TRAIN_BUDGET=${TRAIN_BUDGET:-270}
+mkdir -p "$OUT" && rm -f "$OUT/stages.txt"
+TOTAL=${TOTAL:-570}
+EVAL_LIMIT=${EVAL_LIMIT:-70}
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$OUT/gpu.txt" 2>&1
 echo "commit ${MJX_BIPED_COMMIT:-unknown}  date $(date -u +%F)" >> "$OUT/gpu.txt"
+pack() {  # atomically: a half-written archive never replaces the last whole one
+  echo "$1 rc=$2 at $(( $(date +%s) - START )) s" >> "$OUT/stages.txt"
+  tar czf "$RESULT/.pack.tgz" -C "$(dirname "$OUT")" "$(basename "$OUT")" \
+    && mv "$RESULT/.pack.tgz" "$RESULT/gpu_first_learning.tgz"
+  cp "$OUT/stages.txt" "$RESULT/"
+}
 
-# 1. Flat ground, full guide held on the whole run, state-only policy (no depth camera).
+# 1. Environment throughput at 8192 envs: raw step, training wrapper, wrapper + depth camera,
+#    Brax's humanoid (issue 2's rows and issue 5's depth overhead).
+timeout "${THROUGHPUT_LIMIT:-140}" python benchmarks/throughput.py --batch 8192 \
+  --steps 120 --repeats 3 --json "$OUT/throughput_gpu_8192.json" > "$OUT/throughput_8192.log" 2>&1
+pack "throughput 8192" $?
+# 2. The smaller batch sizes: the training wrapper and the humanoid (issue 2's other rows).
+timeout "${THROUGHPUT_SMALL_LIMIT:-100}" python benchmarks/throughput.py --batch 4096 1024 \
+  --steps 120 --repeats 3 --no-raw --no-depth --json "$OUT/throughput_gpu_small.json" \
+  > "$OUT/throughput_small.log" 2>&1
+pack "throughput 4096 1024" $?
+
+# 3. Flat ground, full guide held on the whole run, state-only policy (no depth camera).
+TRAIN_BUDGET=${TRAIN_BUDGET:-$(( TOTAL - ($(date +%s) - START) - 2 * EVAL_LIMIT - 20 ))}
+echo "train budget ${TRAIN_BUDGET} s" >> "$OUT/stages.txt"
 run="$OUT/flat-guide-held"
-timeout $((TRAIN_BUDGET + 60)) python train.py --terrain flat --ablation guide-held \
+timeout $((TRAIN_BUDGET + 15)) python train.py --terrain flat --ablation guide-held \
   --num-envs 4096 --timesteps 100000000 --run-dir "$run" --no-progress \
   --time-budget "$TRAIN_BUDGET" env.depth.enabled=false num_evals=50 eval_trials=256 \
   > "$OUT/flat_train.log" 2>&1
-echo "train rc=$?" >> "$OUT/stages.txt"
+rc=$?
+# Only the latest checkpoint travels back (about 1 MB each; metrics and curve keep the rest).
+ls -1d "$run"/checkpoints/[0-9]* 2>/dev/null | sort | head -n -1 | xargs -r rm -rf
+pack "train" $rc
 
-# 2. Its evaluation (the paper's d10 evaluation layout, 500 trials): guide off, then on.
+# 4. Its evaluation (the paper's d10 evaluation layout, 500 trials): guide off, then on.
 for g in 0 1; do
-  timeout 75 python eval.py "$run" --trials 500 --guide $g --json "$OUT/flat_eval_guide$g.json" \
-    > "$OUT/flat_eval_guide$g.log" 2>&1
-  echo "eval guide $g rc=$?" >> "$OUT/stages.txt"
+  timeout "$EVAL_LIMIT" python eval.py "$run" --trials 500 --guide $g \
+    --json "$OUT/flat_eval_guide$g.json" > "$OUT/flat_eval_guide$g.log" 2>&1
+  pack "eval guide $g" $?
 done
-
-# 3. Environment throughput at the issue's batch sizes (JSON rewritten after each size).
-timeout "${THROUGHPUT_LIMIT:-150}" python benchmarks/throughput.py --batch 8192 4096 1024 \
-  --steps 120 --repeats 3 --json "$OUT/throughput_gpu.json" > "$OUT/throughput.log" 2>&1
-echo "throughput rc=$?" >> "$OUT/stages.txt"
 cat "$OUT/stages.txt"
-tar czf "$RESULT/gpu_first_learning.tgz" -C "$(dirname "$OUT")" "$(basename "$OUT")"
-cp "$OUT/stages.txt" "$OUT/throughput_gpu.json" "$RESULT/" 2>/dev/null
-tail -n 25 "$OUT/flat_train.log" "$OUT"/flat_eval_guide*.log "$OUT/throughput.log"
+tail -n 25 "$OUT"/throughput_*.log "$OUT/flat_train.log" "$OUT"/flat_eval_guide*.log
