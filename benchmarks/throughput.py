@@ -135,8 +135,8 @@ def write_rows(path: str, meta: dict, rows: list[dict]) -> None:
     os.replace(tmp, path)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Run the benchmark and print a table (and JSON with --json)."""
+def build_parser() -> argparse.ArgumentParser:
+    """The command line (the GPU scripts' calls are checked against it in the tests)."""
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     on_gpu = jax.default_backend() != "cpu"
     p.add_argument("--batch", type=int, nargs="+", default=[1024, 4096, 8192] if on_gpu else [1, 16, 64])
@@ -151,7 +151,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-depth", action="store_true", help="skip the run with the depth camera")
     p.add_argument("--json", help="write all rows as JSON here")
     p.add_argument("overrides", nargs="*", help="EnvConfig key=value overrides, e.g. sim.substeps=2")
-    args = p.parse_args(argv)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark and print a table (and JSON with --json)."""
+    args = build_parser().parse_args(argv)
     random = args.actions == "random"
 
     meta = run_meta()

@@ -1,0 +1,133 @@
+"""The device-call scripts (benchmarks/gpu_*.sh), run here with a stand-in `python` that
+records its arguments: every command they would run on the GPU must parse with the real
+command lines and configs (a typo there costs a scarce device call), and what they pack
+for the trip back must hold each stage's logs and only the latest checkpoint of a run."""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import shutil
+import subprocess
+import sys
+import tarfile
+
+import pytest
+
+REPO = pathlib.Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO / "benchmarks"))
+import throughput  # noqa: E402
+import time_to_score  # noqa: E402
+
+from mjx_biped import config as C  # noqa: E402
+from mjx_biped import evaluation, experiments, training  # noqa: E402
+
+# Records argv (unit-separated) and, like train.py, makes two checkpoints in any --run-dir.
+FAKE_PYTHON = """#!/usr/bin/env bash
+printf '%s\\037' "$@" >> "$FAKE_LOG"; printf '\\n' >> "$FAKE_LOG"
+prev=""
+for a in "$@"; do
+  [ "$prev" = "--run-dir" ] && mkdir -p "$a/checkpoints/000000001000" "$a/checkpoints/000000002000"
+  prev=$a
+done
+echo "stand-in python: $*"
+"""
+FAKE_SMI = "#!/usr/bin/env bash\necho 'name, memory.total'; echo 'stand-in GPU, 1 MiB'\n"
+
+
+@pytest.fixture()
+def fake_bin(tmp_path: pathlib.Path) -> dict[str, str]:
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    for name, text in (("python", FAKE_PYTHON), ("nvidia-smi", FAKE_SMI)):
+        (bin_dir / name).write_text(text)
+        (bin_dir / name).chmod(0o755)
+    out = tmp_path / "out"
+    out.mkdir()
+    return {**os.environ, "PATH": f"{bin_dir}:{os.environ['PATH']}", "OUT": str(out),
+            "FAKE_LOG": str(tmp_path / "calls.log"), "MJX_BIPED_COMMIT": "test"}
+
+
+def _run(script: str, env: dict[str, str], args: list[str], cwd: pathlib.Path,
+         **extra: str) -> list[list[str]]:
+    shutil.copytree(REPO / "benchmarks", cwd / "benchmarks", dirs_exist_ok=True)
+    proc = subprocess.run(["bash", f"benchmarks/{script}", *args], cwd=cwd, capture_output=True,
+                          text=True, env={**env, **extra}, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    lines = pathlib.Path(env["FAKE_LOG"]).read_text().splitlines()
+    return [line.split("\x1f")[:-1] for line in lines]
+
+
+def _check_train(argv: list[str]) -> None:
+    args = training.build_parser().parse_args(argv)
+    assert args.ablation in training.ABLATIONS
+    training.resolve_config(args.terrain, args.overrides, args.num_envs, args.timesteps,
+                            args.seed, args.ablation, on_cpu=False)
+
+
+def _check_experiments(argv: list[str]) -> None:
+    overrides = [w for w in argv if "=" in w and not w.startswith("-")]
+    args = experiments.build_parser().parse_args([w for w in argv if w not in overrides])
+    assert args.tables and all(t in experiments.TABLE_NAMES for t in args.tables), args.tables
+    C.with_overrides(C.TrainConfig(), overrides)
+
+
+def _members(tgz: pathlib.Path) -> list[str]:
+    with tarfile.open(tgz) as t:
+        return t.getnames()
+
+
+def test_first_learning_call(fake_bin: dict[str, str], tmp_path: pathlib.Path) -> None:
+    work = tmp_path / "work"
+    calls = _run("gpu_first_learning.sh", fake_bin, [], tmp_path, WORK=str(work))
+    assert [c[0] for c in calls] == ["benchmarks/throughput.py"] * 2 + ["train.py"] + [
+        "eval.py"] * 2
+    for c in calls[:2]:
+        args = throughput.build_parser().parse_args(c[1:])
+        C.with_overrides(C.EnvConfig(), args.overrides)
+    assert throughput.build_parser().parse_args(calls[0][1:]).batch == [8192]
+    _check_train(calls[2][1:])
+    for c in calls[3:]:
+        evaluation.build_parser().parse_args(c[1:])
+    stages = (work / "stages.txt").read_text().splitlines()
+    assert [s.split(" rc=")[0] for s in stages if " rc=" in s] == [
+        "throughput 8192", "throughput 4096 1024", "train", "eval guide 0", "eval guide 1"]
+    assert all(" rc=0 " in s for s in stages if " rc=" in s)
+    budget = int(next(s for s in stages if s.startswith("train budget")).split()[2])
+    assert 300 <= budget <= 570 - 2 * 70 - 20  # what the instant stand-ins leave of TOTAL
+    assert calls[2][calls[2].index("--time-budget") + 1] == str(budget)
+    names = _members(pathlib.Path(fake_bin["OUT"]) / "gpu_first_learning.tgz")
+    assert {"work/flat_train.log", "work/throughput_8192.log", "work/stages.txt"} <= set(names)
+    ckpts = [n for n in names if "/checkpoints/0" in n]
+    assert ckpts and all(n.endswith("000000002000") or "000000002000/" in n for n in ckpts)
+
+
+def test_time_to_score_call(fake_bin: dict[str, str], tmp_path: pathlib.Path) -> None:
+    # The call planned for stairs (issue 8's benchmark into issue 7's experiments layout).
+    calls = _run("gpu_time_to_score.sh", fake_bin,
+                 ["--keep-training", "--no-confirm", "ppo.num_envs=1024",
+                  "env.curriculum.successes_to_advance=2", "num_evals=30"], tmp_path,
+                 TERRAIN="stairs", BUDGET="440", RESULTS="results")
+    assert [c[0] for c in calls] == ["benchmarks/time_to_score.py", "-m"]
+    args = time_to_score.build_parser().parse_args(calls[0][1:])
+    assert (args.terrain, args.budget, args.run_dir) == ("stairs", 440.0,
+                                                         "results/runs/stairs/full-s0")
+    training.resolve_config(args.terrain, args.overrides, ablation=args.ablation, on_cpu=False)
+    assert calls[1][1] == "mjx_biped.experiments"
+    _check_experiments(calls[1][2:])
+    names = _members(pathlib.Path(fake_bin["OUT"]) / "results.tgz")
+    ckpts = {n.split("/checkpoints/")[1].split("/")[0] for n in names if "/checkpoints/" in n}
+    assert ckpts == {"000000002000"}  # the latest only
+
+
+def test_experiment_call(fake_bin: dict[str, str], tmp_path: pathlib.Path) -> None:
+    old = tmp_path / "results/runs/stairs/full-s0/checkpoints"
+    for step in ("000000000500", "000000000900"):
+        (old / step).mkdir(parents=True)
+    calls = _run("gpu_experiment.sh", fake_bin, ["ppo.num_envs=2048"], tmp_path,
+                 TERRAIN="stairs", BUDGET="480", TABLES="main")
+    assert [c[:2] for c in calls] == [["-m", "mjx_biped.experiments"]]
+    _check_experiments(calls[0][2:])
+    names = _members(pathlib.Path(fake_bin["OUT"]) / "results.tgz")
+    assert any(n.endswith("000000000900") for n in names)
+    assert not any("000000000500" in n for n in names)
