@@ -8,9 +8,10 @@ raw environment step rate (throughput.py's autoreset rollout, physics + depth) a
 humanoid at the same batch size.
 
     python benchmarks/train_throughput.py --batch 4096 8192 --json out.json   # GPU
-    python benchmarks/train_throughput.py --batch 16 --epochs 3                # CPU check
+    python benchmarks/train_throughput.py ppo.batch_size=32 ppo.num_minibatches=8 --batch 32 --epochs 3   # CPU
 
-Trailing KEY=VALUE words are TrainConfig overrides (e.g. env.depth.enabled=false).
+KEY=VALUE words are TrainConfig overrides (e.g. env.depth.enabled=false); put them before
+--batch, whose list would take them.
 """
 
 from __future__ import annotations
@@ -60,24 +61,35 @@ def bench_training(kind: str, batch: int, epochs: int, updates: int, overrides: 
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--batch", type=int, nargs="+", default=[4096, 8192])
-    p.add_argument("--epochs", type=int, default=4, help="timed epochs per training run")
-    p.add_argument("--updates", type=int, default=5, help="PPO update rounds per epoch")
-    p.add_argument("--terrain", default="stairs")
-    p.add_argument("--steps", type=int, default=120, help="control steps of the raw rollouts")
+    from mjx_biped import evaluation, terrain, training
+
+    p = evaluation.argument_parser(prog="train_throughput.py", description=__doc__,
+                                   formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--batch", type=evaluation.arg_positive_int, nargs="+", default=[4096, 8192])
+    p.add_argument("--epochs", type=evaluation.arg_positive_int, default=4,
+                   help="timed epochs per training run")
+    p.add_argument("--updates", type=evaluation.arg_positive_int, default=5,
+                   help="PPO update rounds per epoch")
+    p.add_argument("--terrain", choices=terrain.TERRAINS, default="stairs")
+    p.add_argument("--steps", type=evaluation.arg_positive_int, default=120,
+                   help="control steps of the raw rollouts")
     p.add_argument("--no-compare", action="store_true", help="skip the raw env and humanoid")
     p.add_argument("--json", help="write the rows as JSON here (after every batch size)")
     p.add_argument("overrides", nargs="*", help="TrainConfig overrides")
     args = p.parse_args(argv)
+    # Every batch size's config is checked before anything compiles (the PPO batch must
+    # divide by the env count, and so on), with the training's own one-line messages.
+    try:
+        cfgs = [training.resolve_config(args.terrain, args.overrides, num_envs=b, on_cpu=False)
+                for b in args.batch]
+    except training.UsageError as e:
+        p.error(str(e))
     meta = throughput.run_meta()
     print(json.dumps(meta), flush=True)
-    from mjx_biped import training
 
     # The raw-env comparison runs the same env config the training run resolves to.
     env_overrides = [o.removeprefix("env.") for o in args.overrides if o.startswith("env.")]
-    depth = training.resolve_config(args.terrain, args.overrides, on_cpu=False).env.depth.enabled
+    depth = cfgs[0].env.depth.enabled
     rows = []
     for batch in args.batch:
         group = [bench_training(args.terrain, batch, args.epochs, args.updates, args.overrides)]
