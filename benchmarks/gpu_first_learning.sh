@@ -10,7 +10,8 @@
 # into $OUT/gpu_first_learning.tgz after every stage (the device tool returns at most 8
 # files, and a call cut off at its limit still returns what was packed). The throughput
 # rows come first (their time is fixed); training gets what is left of TOTAL (s, the whole
-# call) after them and the two evaluations, compile included.
+# call) after them and the two evaluations, compile included (none under MIN_TRAIN s: a
+# shorter call returns the throughput rows alone).
 set -u
 : "${OUT:?set OUT to the output folder}"
 START=$(date +%s)
@@ -42,6 +43,12 @@ pack "throughput 4096 1024" $?
 # 3. Flat ground, full guide held on the whole run, state-only policy (no depth camera).
 TRAIN_BUDGET=${TRAIN_BUDGET:-$(( TOTAL - ($(date +%s) - START) - 2 * EVAL_LIMIT - 20 ))}
 echo "train budget ${TRAIN_BUDGET} s" >> "$OUT/stages.txt"
+if [ "$TRAIN_BUDGET" -lt "${MIN_TRAIN:-150}" ]; then  # compile alone takes about a minute
+  echo "training skipped: under MIN_TRAIN=${MIN_TRAIN:-150} s left" >> "$OUT/stages.txt"
+  pack "skip train" 0
+  cat "$OUT/stages.txt"; tail -n 25 "$OUT"/throughput_*.log
+  exit 0
+fi
 run="$OUT/flat-guide-held"
 timeout $((TRAIN_BUDGET + 15)) python train.py --terrain flat --ablation guide-held \
   --num-envs 4096 --timesteps 100000000 --run-dir "$run" --no-progress \

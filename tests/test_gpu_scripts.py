@@ -131,3 +131,15 @@ def test_experiment_call(fake_bin: dict[str, str], tmp_path: pathlib.Path) -> No
     names = _members(pathlib.Path(fake_bin["OUT"]) / "results.tgz")
     assert any(n.endswith("000000000900") for n in names)
     assert not any("000000000500" in n for n in names)
+
+
+def test_a_short_first_learning_call_returns_the_throughput_rows_alone(
+        fake_bin: dict[str, str], tmp_path: pathlib.Path) -> None:
+    # 300 s of device time: the throughput rows fit, a training run would be compile only.
+    work = tmp_path / "work"
+    calls = _run("gpu_first_learning.sh", fake_bin, [], tmp_path, WORK=str(work), TOTAL="300")
+    assert [c[0] for c in calls] == ["benchmarks/throughput.py"] * 2
+    stages = (work / "stages.txt").read_text()
+    assert "training skipped" in stages and "skip train rc=0" in stages
+    names = _members(pathlib.Path(fake_bin["OUT"]) / "gpu_first_learning.tgz")
+    assert "work/throughput_small.log" in names
