@@ -39,8 +39,7 @@ HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))  # throughput's bench_ours, run_meta, write_rows
 
 from mjx_biped import config as C  # noqa: E402
-from mjx_biped import curriculum, evaluation, terrain  # noqa: E402
-from mjx_biped.config import CurriculumStage  # noqa: E402
+from mjx_biped import evaluation, terrain  # noqa: E402
 
 # The Newton solver's two knobs around the defaults (iterations 4, line search 8), and the
 # physics rate (3 substeps = 360 Hz). The reference is solved far more carefully.
@@ -101,12 +100,7 @@ def guided_episodes(kind: str, overrides: Sequence[str], batch: int, difficulty:
     n_steps = env.cfg.episode_steps
     if not 0 < drift_steps <= n_steps:
         raise ValueError(f"--drift-steps must be in 1..{n_steps} (the episode), got {drift_steps}")
-    levels = curriculum.Levels(
-        difficulty=jnp.full(batch, difficulty, jnp.int32),
-        guide=jnp.full(batch, guide_level, jnp.float32),
-        perturb=jnp.zeros(batch, jnp.float32),
-        stage=jnp.full(batch, int(CurriculumStage.DONE), jnp.int32),
-        streak=jnp.zeros(batch, jnp.int32))
+    levels = evaluation.fixed_levels(batch, difficulty, guide_level, perturb=0.0)
     root = env.robot.root_qpos
     step = jax.vmap(env.step)
     zero = jnp.zeros((batch, env.action_size))

@@ -296,12 +296,7 @@ class Evaluator:
             raise ValueError(f"guide must be in 0..1, got {guide}")
         if perturb < 0:
             raise ValueError(f"perturbation must be >= 0 N, got {perturb}")
-        n = self.trials
-        return curriculum.Levels(
-            difficulty=jnp.full(n, d, jnp.int32), guide=jnp.full(n, guide, jnp.float32),
-            perturb=jnp.full(n, perturb, jnp.float32),
-            stage=jnp.full(n, int(CurriculumStage.DONE), jnp.int32),
-            streak=jnp.zeros(n, jnp.int32))
+        return fixed_levels(self.trials, d, guide, perturb)
 
 
 # --------------------------------------------------------------------------------------
@@ -368,6 +363,16 @@ def format_summary(result: dict) -> str:
 
 _EVALUATORS: list[tuple[BipedEnv, Evaluator]] = []
 _MAX_CACHED = 4
+
+
+def fixed_levels(n: int, difficulty: int, guide: float, perturb: float) -> curriculum.Levels:
+    """Levels for `n` envs held at one difficulty, guide level and perturbation, past the
+    curriculum (stage DONE: nothing advances): what evaluations and benchmarks reset at."""
+    return curriculum.Levels(
+        difficulty=jnp.full(n, difficulty, jnp.int32), guide=jnp.full(n, guide, jnp.float32),
+        perturb=jnp.full(n, perturb, jnp.float32),
+        stage=jnp.full(n, int(CurriculumStage.DONE), jnp.int32),
+        streak=jnp.zeros(n, jnp.int32))
 
 
 def evaluator_for(env: BipedEnv, trials: int) -> Evaluator:

@@ -202,3 +202,23 @@ def subprocess_env(cache: pathlib.Path, devices: int | None = None) -> dict:
             "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
             "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "-1",
             "XLA_FLAGS": (flags + " --xla_backend_optimization_level=0").strip()}
+
+
+def assert_benchmark_usage_error(script: str, args: list[str], words: list[str],
+                                 absent: list[pathlib.Path]) -> None:
+    """Run benchmarks/`script` with `args` in a CPU subprocess: exit code 2, one stderr line
+    (besides MJX's harmless "Failed to import warp" lines) holding every one of `words`, no
+    traceback, and none of the `absent` paths written."""
+    import subprocess
+    import sys
+
+    repo = pathlib.Path(__file__).resolve().parent.parent
+    proc = subprocess.run([sys.executable, f"benchmarks/{script}", *args], cwd=repo,
+                          capture_output=True, text=True,
+                          env={**os.environ, "JAX_PLATFORMS": "cpu"})
+    assert proc.returncode == 2, proc.stderr
+    lines = [x for x in proc.stderr.strip().splitlines() if "import warp" not in x
+             and "import mujoco_warp" not in x]
+    assert len(lines) == 1 and all(w in lines[0] for w in words), proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not [p for p in absent if p.exists()]

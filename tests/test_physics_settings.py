@@ -3,9 +3,7 @@ its bad-input errors (the rollouts are env.step's, tested in test_env)."""
 
 from __future__ import annotations
 
-import os
 import pathlib
-import subprocess
 import sys
 
 import numpy as np
@@ -13,8 +11,7 @@ import pytest
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent / "benchmarks"))
 import physics_settings  # noqa: E402
-
-REPO = pathlib.Path(__file__).resolve().parent.parent
+from conftest import assert_benchmark_usage_error  # noqa: E402
 
 
 def test_settings_parse_into_checked_overrides() -> None:
@@ -59,10 +56,4 @@ def test_episode_summary_and_drift() -> None:
 def test_bad_input_is_one_line_exit_2(args: list[str], words: list[str],
                                       tmp_path: pathlib.Path) -> None:
     out = tmp_path / "out.json"
-    proc = subprocess.run([sys.executable, "benchmarks/physics_settings.py", "--json", str(out),
-                           *args], cwd=REPO, capture_output=True, text=True,
-                          env={**os.environ, "JAX_PLATFORMS": "cpu"})
-    assert proc.returncode == 2, proc.stderr
-    lines = [x for x in proc.stderr.strip().splitlines() if "warp" not in x]
-    assert len(lines) == 1 and all(w in lines[0] for w in words), proc.stderr
-    assert not out.exists()
+    assert_benchmark_usage_error("physics_settings.py", ["--json", str(out), *args], words, [out])

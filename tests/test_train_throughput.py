@@ -3,14 +3,10 @@ compiles, with one-line errors (the training it times is test_training's)."""
 
 from __future__ import annotations
 
-import os
 import pathlib
-import subprocess
-import sys
 
 import pytest
-
-REPO = pathlib.Path(__file__).resolve().parent.parent
+from conftest import assert_benchmark_usage_error
 
 
 @pytest.mark.parametrize("args, words", [
@@ -24,10 +20,4 @@ REPO = pathlib.Path(__file__).resolve().parent.parent
 def test_bad_input_is_one_line_exit_2(args: list[str], words: list[str],
                                       tmp_path: pathlib.Path) -> None:
     out = tmp_path / "out.json"
-    proc = subprocess.run([sys.executable, "benchmarks/train_throughput.py", "--json", str(out),
-                           *args], cwd=REPO, capture_output=True, text=True,
-                          env={**os.environ, "JAX_PLATFORMS": "cpu"})
-    assert proc.returncode == 2, proc.stderr
-    lines = [x for x in proc.stderr.strip().splitlines() if "warp" not in x]
-    assert len(lines) == 1 and all(w in lines[0] for w in words), proc.stderr
-    assert not out.exists()
+    assert_benchmark_usage_error("train_throughput.py", ["--json", str(out), *args], words, [out])
