@@ -10,10 +10,16 @@ mean time of `--inner` back-to-back calls):
   depth image    one 48x48 depth image (ray march + mjx.ray on the robot's geoms), divided
                  by the image period (6 control steps at 20 Hz) for its per-step cost
   policy         the policy network's forward pass (state MLP + depth CNN) per step
+  PPO update     one minibatch gradient step (Brax's PPO loss, its gradient, clip + Adam)
+                 on a minibatch of ppo.batch_size x ppo.unroll_length transitions with
+                 depth images; per control step of the batch it is that time x
+                 ppo.num_updates_per_batch x batch / (batch_size x unroll_length), since
+                 every collected transition is seen num_updates_per_batch times
+  ... (bfloat16) the policy and the PPO update again with ppo.network_dtype=bfloat16
 
 The rest of a control step (observation, reward, guide, termination, auto-reset) is the env
-step minus physics. PPO's update cost is training throughput (train_throughput.py) against
-the env step: not a part that can be run alone without Brax's training loop.
+step minus physics. The PPO figures use the default (GPU) PPO settings on every platform;
+train_throughput.py measures the whole training loop.
 
     python benchmarks/profile_step.py --batch 64              # CPU
     python benchmarks/profile_step.py --batch 8192 --json out.json   # GPU
@@ -29,8 +35,12 @@ import sys
 import time
 from typing import Any, Callable
 
+import dataclasses
+import functools
+
 import jax
 import jax.numpy as jnp
+import optax
 from mujoco import mjx
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -57,7 +67,62 @@ def _timed(fn: Callable, arg: Any, inner: int, repeats: int) -> tuple[float, flo
     return compile_s, statistics.median(times)
 
 
-def profile(kind: str, batch: int, inner: int, repeats: int, warm_steps: int) -> list[dict]:
+def _transitions(obs_size: dict, action_size: int, batch_size: int, unroll: int) -> Any:
+    """A random PPO minibatch shaped like Brax's: [batch_size, unroll_length, ...]."""
+    from brax.training import types
+
+    keys = iter(jax.random.split(jax.random.PRNGKey(1), 2 * len(obs_size) + 2))
+    lead = (batch_size, unroll)
+
+    def observation() -> dict:
+        return {k: (jax.random.uniform(next(keys), lead + v) if k.startswith("pixels/")
+                    else jax.random.normal(next(keys), lead + v)) for k, v in obs_size.items()}
+
+    raw = jax.random.normal(next(keys), lead + (action_size,))
+    return types.Transition(
+        observation=observation(), action=jnp.tanh(raw),
+        reward=jax.random.normal(next(keys), lead), discount=jnp.ones(lead),
+        next_observation=observation(),
+        extras={"state_extras": {"truncation": jnp.zeros(lead)},
+                "policy_extras": {"raw_action": raw, "log_prob": jnp.full(lead, -10.0),
+                                  # the behaviour policy's (loc, scale) logits, for the KL
+                                  "distribution_params": jnp.zeros(lead + (2 * action_size,))}})
+
+
+def _network_parts(tcfg: Any, obs_size: dict, action_size: int) -> tuple:
+    """(policy forward, one PPO minibatch update, its (params, optimiser state)) of a config."""
+    from brax.training.agents.ppo import losses as ppo_losses
+
+    from mjx_biped import training
+
+    p = tcfg.ppo
+    net = training.make_ppo_network(tcfg, obs_size, action_size)
+    normalizer, policy_params, value_params = training._params_template(tcfg, obs_size,
+                                                                         action_size)
+    params = ppo_losses.PPONetworkParams(policy=policy_params, value=value_params)
+    # The optimiser Brax's PPO builds from these settings: global-norm clip, then Adam.
+    optimizer = optax.chain(optax.clip_by_global_norm(p.max_grad_norm),
+                            optax.adam(p.learning_rate))
+    loss = functools.partial(
+        ppo_losses.compute_ppo_loss, ppo_network=net, entropy_cost=p.entropy_cost,
+        discounting=p.discounting, reward_scaling=p.reward_scaling, gae_lambda=p.gae_lambda,
+        clipping_epsilon=p.clipping_epsilon)
+
+    def policy(o: dict) -> jax.Array:
+        return net.policy_network.apply(normalizer, policy_params, o)
+
+    def update(arg: tuple) -> tuple:
+        params, opt_state, data = arg
+        grads, _ = jax.grad(loss, has_aux=True)(params, normalizer, data,
+                                                jax.random.PRNGKey(0))
+        step, opt_state = optimizer.update(grads, opt_state, params)
+        return optax.apply_updates(params, step), opt_state
+
+    return policy, update, (params, optimizer.init(params))
+
+
+def profile(kind: str, batch: int, inner: int, repeats: int, warm_steps: int,
+            update_inner: int = 2) -> list[dict]:
     from mjx_biped import config as C
     from mjx_biped import make_env, wrappers
 
@@ -74,15 +139,18 @@ def profile(kind: str, batch: int, inner: int, repeats: int, warm_steps: int) ->
     substeps = env.cfg.sim.substeps
     image_period = max(1, round(env.cfg.sim.control_hz / env.cfg.depth.rate_hz))
 
-    from mjx_biped import training
     from mjx_biped.config import TrainConfig
 
     tcfg = TrainConfig()
     obs_size = {k: tuple(v) for k, v in env.observation_size.items()}
-    net = training.make_ppo_network(tcfg, obs_size, env.action_size)
-    normalizer, params, _ = training._params_template(tcfg, obs_size, env.action_size)
     obs = {"state": jnp.zeros((batch,) + tuple(env.observation_size["state"])),
            "pixels/depth": jnp.zeros((batch,) + tuple(env.observation_size["pixels/depth"]))}
+    networks = {dtype: _network_parts(dataclasses.replace(
+        tcfg, ppo=dataclasses.replace(tcfg.ppo, network_dtype=dtype)), obs_size,
+        env.action_size) for dtype in ("float32", "bfloat16")}
+    p = tcfg.ppo
+    transitions = _transitions(obs_size, env.action_size, p.batch_size, p.unroll_length)
+    update_per_step = p.num_updates_per_batch * batch / (p.batch_size * p.unroll_length)
 
     def physics(d):
         return jax.vmap(lambda x: jax.lax.fori_loop(0, substeps, lambda _, y: mjx.step(m, y), x))(d)
@@ -99,9 +167,6 @@ def profile(kind: str, batch: int, inner: int, repeats: int, warm_steps: int) ->
     def depth(d):
         return jax.vmap(env.render)(d)
 
-    def policy(o):
-        return net.policy_network.apply(normalizer, params, o)
-
     parts = [
         ("env step", lambda s: wrapped.step(s, zero), state, 1.0),
         ("physics", physics, data, 1.0),
@@ -109,11 +174,15 @@ def profile(kind: str, batch: int, inner: int, repeats: int, warm_steps: int) ->
         ("constraint", constraint, data, float(substeps)),
         ("solver", solver, data, float(substeps)),
         ("depth image", depth, data, 1.0 / image_period),
-        ("policy", policy, obs, 1.0),
     ]
+    for dtype, (policy, update, update_arg) in networks.items():
+        suffix = "" if dtype == "float32" else f" ({dtype})"
+        parts += [("policy" + suffix, policy, obs, 1.0, inner),
+                  ("PPO update" + suffix, update, (*update_arg, transitions), update_per_step,
+                   update_inner)]
     rows = []
-    for name, fn, arg, per_step in parts:
-        compile_s, sec = _timed(fn, arg, inner, repeats)
+    for name, fn, arg, per_step, *calls in parts:
+        compile_s, sec = _timed(fn, arg, calls[0] if calls else inner, repeats)
         rows.append({"part": name, "batch": batch, "compile_s": compile_s,
                      "ms_per_call": 1e3 * sec, "calls_per_control_step": per_step,
                      "ms_per_control_step": 1e3 * sec * per_step})
@@ -123,23 +192,35 @@ def profile(kind: str, batch: int, inner: int, repeats: int, warm_steps: int) ->
     return rows
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--batch", type=int, nargs="+", default=[64])
-    p.add_argument("--terrain", default="stairs")
-    p.add_argument("--inner", type=int, default=10, help="calls per timed loop")
-    p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--warm-steps", type=int, default=60, help="control steps walked first")
+def build_parser() -> argparse.ArgumentParser:
+    """The command line; bad values are one-line errors (exit code 2) before anything compiles."""
+    from mjx_biped import evaluation, terrain
+
+    positive = evaluation.arg_positive_int
+    p = evaluation.argument_parser(prog="profile_step.py", description=__doc__,
+                                   formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--batch", type=positive, nargs="+", default=[64])
+    p.add_argument("--terrain", choices=terrain.TERRAINS, default="stairs")
+    p.add_argument("--inner", type=positive, default=10, help="calls per timed loop")
+    p.add_argument("--update-inner", type=positive, default=2,
+                   help="calls per timed loop of the PPO update (each call is long)")
+    p.add_argument("--repeats", type=positive, default=3)
+    p.add_argument("--warm-steps", type=evaluation.arg_seed, default=60,
+                   help="control steps walked first (an integer >= 0)")
     p.add_argument("--json", help="write the rows as JSON here")
-    args = p.parse_args(argv)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     meta = throughput.run_meta()
     print(json.dumps(meta), flush=True)
     rows = []
     for batch in args.batch:
-        group = profile(args.terrain, batch, args.inner, args.repeats, args.warm_steps)
+        group = profile(args.terrain, batch, args.inner, args.repeats, args.warm_steps,
+                        args.update_inner)
         for r in group:
-            print(f"{r['part']:>12} batch {batch:>6}: {r['ms_per_control_step']:9.3f} ms per "
+            print(f"{r['part']:>21} batch {batch:>6}: {r['ms_per_control_step']:9.3f} ms per "
                   f"control step ({100 * r['share_of_env_step']:5.1f}% of the env step; "
                   f"compile {r['compile_s']:.1f} s)", flush=True)
         rows += group

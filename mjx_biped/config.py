@@ -243,6 +243,9 @@ class PPOConfig:
     policy_hidden: tuple[int, ...] = (256, 256, 128)
     value_hidden: tuple[int, ...] = (256, 256, 128)
     activation: str = "swish"  # a name in brax.training.networks.ACTIVATION
+    # Compute dtype of the networks' forward and backward passes (networks.NETWORK_DTYPES):
+    # "bfloat16" is mixed precision (float32 parameters, optimiser and normaliser).
+    network_dtype: str = "float32"
 
 
 @dataclass(frozen=True)

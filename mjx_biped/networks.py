@@ -8,6 +8,12 @@ MLP. With no pixel keys the networks are exactly Brax's `make_ppo_networks` on "
 
 `network_factory(ppo_cfg)` gives the `network_factory` argument of `ppo.train`; the same
 factory rebuilds the networks from a checkpoint's observation shapes (`load_policy`).
+
+Mixed precision (`ppo.network_dtype=bfloat16`): the parameters, the optimiser and the
+normaliser stay float32; inside each forward pass the parameters, the normalised state and
+the pixels are cast to the compute dtype, so every matmul and convolution runs in it, and the
+output is cast back to float32 for the action distribution and PPO's loss. Gradients reach
+the float32 parameters through the casts.
 """
 
 from __future__ import annotations
@@ -15,6 +21,8 @@ from __future__ import annotations
 import functools
 from typing import Any, Callable, Mapping, Sequence
 
+import jax
+import jax.numpy as jnp
 from brax.training import distribution, types
 from brax.training import networks as brax_networks
 from brax.training.agents.ppo import networks as ppo_networks
@@ -28,6 +36,9 @@ PIXEL_PREFIX = "pixels/"
 CNN_CHANNELS = (16, 32, 32)
 CNN_KERNELS = (5, 3, 3)
 CNN_STRIDES = (2, 2, 1)
+
+# Compute dtypes the networks may run in (ppo.network_dtype); parameters stay float32.
+NETWORK_DTYPES = ("float32", "bfloat16")
 
 
 def pixel_keys(observation_size: Mapping[str, Any]) -> tuple[str, ...]:
@@ -43,6 +54,32 @@ def activation_fn(name: str) -> Callable:
     return brax_networks.ACTIVATION[name]
 
 
+def compute_dtype(name: str) -> jnp.dtype:
+    """A network compute dtype by name (ppo.network_dtype)."""
+    if name not in NETWORK_DTYPES:
+        raise ValueError(f"unknown network dtype {name!r}; valid: {', '.join(NETWORK_DTYPES)}")
+    return jnp.dtype(name)
+
+
+def _cast_floats(tree: Any, dtype: jnp.dtype) -> Any:
+    return jax.tree_util.tree_map(
+        lambda x: x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x, tree)
+
+
+def _in_dtype(net: brax_networks.FeedForwardNetwork, dtype: jnp.dtype
+              ) -> brax_networks.FeedForwardNetwork:
+    """`net` computing in `dtype`: float32 parameters cast on the way in, output back out."""
+
+    def apply(processor_params: Any, params: Any, obs: Mapping[str, jax.Array]) -> jax.Array:
+        # The state is normalised in float32 by the preprocessor (cast after it); the
+        # pixels skip the normaliser, so they are cast here.
+        obs = {k: (v.astype(dtype) if k.startswith(PIXEL_PREFIX) else v) for k, v in obs.items()}
+        out = net.apply(processor_params, _cast_floats(params, dtype), obs)
+        return out.astype(jnp.float32)
+
+    return brax_networks.FeedForwardNetwork(init=net.init, apply=apply)
+
+
 def make_networks(
     observation_size: types.ObservationSize,
     action_size: int,
@@ -51,12 +88,39 @@ def make_networks(
     policy_hidden: Sequence[int] = (256, 256, 128),
     value_hidden: Sequence[int] = (256, 256, 128),
     activation: str = "swish",
+    dtype: str = "float32",
 ) -> ppo_networks.PPONetworks:
     """PPO policy (tanh-Gaussian) and value networks for a dict observation."""
     if not isinstance(observation_size, Mapping) or STATE_KEY not in observation_size:
         raise ValueError(f"the observation must be a dict with a {STATE_KEY!r} key, "
                          f"got {observation_size!r}")
     act = activation_fn(activation)
+    compute = compute_dtype(dtype)
+    if compute == jnp.float32:
+        return _make_float32_networks(observation_size, action_size, preprocess_observations_fn,
+                                      policy_hidden, value_hidden, act)
+    normalise = preprocess_observations_fn
+
+    def preprocess(obs: jax.Array, processor_params: Any) -> jax.Array:
+        return normalise(obs, processor_params).astype(compute)
+
+    nets = _make_float32_networks(observation_size, action_size, preprocess, policy_hidden,
+                                  value_hidden, act)
+    return ppo_networks.PPONetworks(
+        policy_network=_in_dtype(nets.policy_network, compute),
+        value_network=_in_dtype(nets.value_network, compute),
+        parametric_action_distribution=nets.parametric_action_distribution)
+
+
+def _make_float32_networks(
+    observation_size: Mapping[str, Any],
+    action_size: int,
+    preprocess_observations_fn: types.PreprocessObservationFn,
+    policy_hidden: Sequence[int],
+    value_hidden: Sequence[int],
+    act: Callable,
+) -> ppo_networks.PPONetworks:
+    """Brax's MLP (state only) or vision (CNN on pixels + MLP) PPO networks."""
     pixels = pixel_keys(observation_size)
     if not pixels:
         return ppo_networks.make_ppo_networks(
@@ -87,5 +151,7 @@ def make_networks(
 def network_factory(cfg: PPOConfig) -> Callable[..., ppo_networks.PPONetworks]:
     """The `network_factory` for `brax.training.agents.ppo.train`, sized by the config."""
     activation_fn(cfg.activation)  # fail early on a bad name
+    compute_dtype(cfg.network_dtype)
     return functools.partial(make_networks, policy_hidden=tuple(cfg.policy_hidden),
-                             value_hidden=tuple(cfg.value_hidden), activation=cfg.activation)
+                             value_hidden=tuple(cfg.value_hidden), activation=cfg.activation,
+                             dtype=cfg.network_dtype)

@@ -161,6 +161,10 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         networks.activation_fn(p.activation)
     except ValueError as e:
         raise UsageError(f"ppo.activation: {e}") from None
+    try:
+        networks.compute_dtype(p.network_dtype)
+    except ValueError as e:
+        raise UsageError(f"ppo.network_dtype: {e}") from None
     return cfg
 
 

@@ -283,6 +283,43 @@ def test_network_factory_state_mlp_and_pixel_cnn() -> None:
         networks.network_factory(PPOConfig(activation="nope"))
 
 
+def test_bfloat16_networks_compute_in_bfloat16_on_float32_parameters() -> None:
+    """Mixed precision: the same float32 parameters, bfloat16 matmuls, float32 out and grads."""
+    small = dict(policy_hidden=(32,), value_hidden=(32,))
+    shapes = {"state": (51,), "pixels/depth": (48, 48, 1)}
+    norm = running_statistics.init_state({"state": specs.Array((51,), jnp.float32)})
+    keys = jax.random.split(jax.random.PRNGKey(1), 2)
+    obs = {"state": jax.random.normal(keys[0], (3, 51)),
+           "pixels/depth": jax.random.uniform(keys[1], (3, 48, 48, 1))}
+    for size in ({"state": (51,)}, shapes):
+        full, half = (networks.network_factory(PPOConfig(**small, network_dtype=d))(
+            size, 12, preprocess_observations_fn=running_statistics.normalize)
+            for d in ("float32", "bfloat16"))
+        p = full.policy_network.init(jax.random.PRNGKey(0))
+        # the parameters (so checkpoints, the optimiser and export) are float32 either way
+        same = jax.tree_util.tree_map(lambda a, b: a.dtype == b.dtype == jnp.float32
+                                      and bool(jnp.all(a == b)), p,
+                                      half.policy_network.init(jax.random.PRNGKey(0)))
+        assert all(jax.tree_util.tree_leaves(same))
+        ref = full.policy_network.apply(norm, p, obs)
+        out = half.policy_network.apply(norm, p, obs)
+        assert out.dtype == jnp.float32
+        # bfloat16 keeps 8 mantissa bits: outputs of order 1 agree to about 1e-2, not 1e-6
+        err = float(jnp.max(jnp.abs(out - ref)))
+        assert 1e-6 < err < 0.05 * float(jnp.max(jnp.abs(ref))), err
+        jaxpr = str(jax.make_jaxpr(lambda q: half.policy_network.apply(norm, q, obs))(p))
+        assert "bf16[3,32]" in jaxpr  # the hidden layer runs in bfloat16
+        v = half.value_network.init(jax.random.PRNGKey(0))
+        grads = jax.grad(lambda q: jnp.sum(half.value_network.apply(norm, q, obs)))(v)
+        leaves = jax.tree_util.tree_leaves(grads)
+        assert all(g.dtype == jnp.float32 and bool(jnp.all(jnp.isfinite(g))) for g in leaves)
+        assert any(float(jnp.max(jnp.abs(g))) > 0 for g in leaves)
+    with pytest.raises(ValueError, match="valid: float32, bfloat16"):
+        networks.network_factory(PPOConfig(network_dtype="float16"))
+    with pytest.raises(training.UsageError, match="ppo.network_dtype"):
+        training.resolve_config("flat", ["ppo.network_dtype=fp8"], on_cpu=True)
+
+
 def test_experiments_evaluate_and_report_a_finished_run(run: dict, tmp_path: pathlib.Path
                                                         ) -> None:
     """The experiments command on a complete run: no retraining, a record, PAPER.md."""
