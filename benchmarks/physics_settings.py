@@ -143,9 +143,8 @@ def guided_episodes(kind: str, overrides: Sequence[str], batch: int, difficulty:
             "drift_pos": out["drift_pos"]}
 
 
-def main(argv: list[str] | None = None) -> int:
-    from throughput import bench_ours, run_meta, write_rows
-
+def build_parser() -> argparse.ArgumentParser:
+    """The command line (one-line errors, exit code 2); GPU-sized defaults on a GPU."""
     on_gpu = jax.default_backend() != "cpu"
     p = evaluation.argument_parser(prog="physics_settings.py", description=__doc__.split("\n")[0],
                                    epilog=__doc__,
@@ -168,6 +167,13 @@ def main(argv: list[str] | None = None) -> int:
                    help="control steps after which drift is measured (60 = 0.5 s)")
     p.add_argument("--seed", type=evaluation.arg_seed, default=0)
     p.add_argument("--json", default=None, help="write the rows here (atomically, after each)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    from throughput import bench_ours, run_meta, write_rows
+
+    p = build_parser()
     args = p.parse_args(argv)
     try:
         settings = [parse_setting(s) for s in (args.setting if args.setting is not None

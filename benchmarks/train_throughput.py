@@ -60,8 +60,9 @@ def bench_training(kind: str, batch: int, epochs: int, updates: int, overrides: 
     }
 
 
-def main(argv: list[str] | None = None) -> int:
-    from mjx_biped import evaluation, terrain, training
+def build_parser() -> argparse.ArgumentParser:
+    """The command line (one-line errors, exit code 2)."""
+    from mjx_biped import evaluation, terrain
 
     p = evaluation.argument_parser(prog="train_throughput.py", description=__doc__,
                                    formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -76,6 +77,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-compare", action="store_true", help="skip the raw env and humanoid")
     p.add_argument("--json", help="write the rows as JSON here (after every batch size)")
     p.add_argument("overrides", nargs="*", help="TrainConfig overrides")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    from mjx_biped import training
+
+    p = build_parser()
     args = p.parse_args(argv)
     # Every batch size's config is checked before anything compiles (the PPO batch must
     # divide by the env count, and so on), with the training's own one-line messages.

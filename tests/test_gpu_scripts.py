@@ -16,8 +16,11 @@ import pytest
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "benchmarks"))
+import physics_settings  # noqa: E402
+import profile_step  # noqa: E402
 import throughput  # noqa: E402
 import time_to_score  # noqa: E402
+import train_throughput  # noqa: E402
 
 from mjx_biped import config as C  # noqa: E402
 from mjx_biped import evaluation, experiments, training  # noqa: E402
@@ -54,7 +57,8 @@ def _run(script: str, env: dict[str, str], args: list[str], cwd: pathlib.Path,
     proc = subprocess.run(["bash", f"benchmarks/{script}", *args], cwd=cwd, capture_output=True,
                           text=True, env={**env, **extra}, timeout=120)
     assert proc.returncode == 0, proc.stderr
-    lines = pathlib.Path(env["FAKE_LOG"]).read_text().splitlines()
+    log = pathlib.Path(env["FAKE_LOG"])
+    lines = log.read_text().splitlines() if log.exists() else []  # no python call at all
     return [line.split("\x1f")[:-1] for line in lines]
 
 
@@ -143,3 +147,49 @@ def test_a_short_first_learning_call_returns_the_throughput_rows_alone(
     assert "training skipped" in stages and "skip train rc=0" in stages
     names = _members(pathlib.Path(fake_bin["OUT"]) / "gpu_first_learning.tgz")
     assert "work/throughput_small.log" in names
+
+
+def _check_speed_call(call: list[str]) -> str:
+    """Parse one gpu_speed.sh command with its benchmark's parser; the stage it belongs to."""
+    script, argv = pathlib.Path(call[0]).name, call[1:]
+    if script == "train_throughput.py":
+        args = train_throughput.build_parser().parse_args(argv)
+        for batch in args.batch:
+            training.resolve_config(args.terrain, args.overrides, num_envs=batch, on_cpu=False)
+        return "bf16" if "ppo.network_dtype=bfloat16" in args.overrides else "train"
+    if script == "profile_step.py":
+        assert profile_step.build_parser().parse_args(argv).batch == [8192]
+        return "profile"
+    assert script == "physics_settings.py", call
+    args = physics_settings.build_parser().parse_args(argv)
+    for setting in [*args.setting, args.reference]:
+        C.with_overrides(C.EnvConfig(), physics_settings.parse_setting(setting))
+    return "physics"
+
+
+def test_speed_call(fake_bin: dict[str, str], tmp_path: pathlib.Path) -> None:
+    work = tmp_path / "work"
+    calls = _run("gpu_speed.sh", fake_bin, [], tmp_path, WORK=str(work))
+    assert [_check_speed_call(c) for c in calls] == ["train", "profile", "bf16", "physics"]
+    train = train_throughput.build_parser().parse_args(calls[0][1:])
+    assert train.batch == [4096, 8192] and not train.no_compare  # beside raw env and humanoid
+    assert physics_settings.build_parser().parse_args(calls[3][1:]).setting == [
+        "", "sim.solver_iterations=2", "sim.solver_iterations=1"]
+    stages = (work / "stages.txt").read_text().splitlines()
+    assert [s.split(" rc=")[0] for s in stages if " rc=" in s] == [
+        "train", "profile", "bf16", "physics"]
+    names = _members(pathlib.Path(fake_bin["OUT"]) / "gpu_speed.tgz")
+    assert {"work/train.log", "work/physics.log", "work/gpu.txt", "work/stages.txt"} <= set(names)
+
+
+def test_speed_call_runs_the_stages_asked_for_and_skips_what_time_does_not_allow(
+        fake_bin: dict[str, str], tmp_path: pathlib.Path) -> None:
+    work = tmp_path / "work"
+    calls = _run("gpu_speed.sh", fake_bin, [], tmp_path, WORK=str(work),
+                 STAGES="physics profile")
+    assert [_check_speed_call(c) for c in calls] == ["profile", "physics"]  # script order
+    pathlib.Path(fake_bin["FAKE_LOG"]).unlink()
+    calls = _run("gpu_speed.sh", fake_bin, [], tmp_path, WORK=str(work), TOTAL="50")
+    assert calls == []  # under MIN_STAGE (60 s) left: nothing starts
+    stages = (work / "stages.txt").read_text()
+    assert all(f"{name} skipped" in stages for name in ("train", "profile", "bf16", "physics"))

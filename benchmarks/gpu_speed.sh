@@ -1,0 +1,62 @@
+#!/usr/bin/env bash
+# Issue 8's GPU speed measurements in one device call of at most 10 minutes: end-to-end
+# training throughput with depth at 4096 and 8192 envs beside the raw env and Brax's
+# humanoid, the step profile at 8192 (PPO update included), bfloat16 networks, and the
+# solver-iteration candidates of the physics sweep. Run from the repo root on the GPU
+# machine, after the preamble of ../shared/device/README.md, with OUT set (the device tool's
+# output folder) and MJX_BIPED_COMMIT set to the commit being measured:
+#
+#   MJX_BIPED_COMMIT=$(git rev-parse --short HEAD) bash benchmarks/gpu_speed.sh
+#   STAGES="profile physics" TOTAL=300 bash benchmarks/gpu_speed.sh   # a part of it
+#
+# STAGES (in order of worth, default all): train profile bf16 physics. Each stage gets its
+# own limit, cut to what is left of TOTAL (s, the whole call); a stage with under MIN_STAGE
+# s left is skipped. Every benchmark here writes its JSON after each row, so a stage cut
+# off at its limit still returns the rows it finished. The work folder is packed into
+# $OUT/gpu_speed.tgz after every stage.
+set -u
+: "${OUT:?set OUT to the output folder}"
+START=$(date +%s)
+RESULT=$OUT
+OUT=${WORK:-/tmp/gpu_speed}
+mkdir -p "$OUT" && rm -f "$OUT/stages.txt"
+TOTAL=${TOTAL:-570}
+STAGES=${STAGES:-train profile bf16 physics}
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$OUT/gpu.txt" 2>&1
+echo "commit ${MJX_BIPED_COMMIT:-unknown}  date $(date -u +%F)" >> "$OUT/gpu.txt"
+pack() {  # atomically: a half-written archive never replaces the last whole one
+  echo "$1 rc=$2 at $(( $(date +%s) - START )) s" >> "$OUT/stages.txt"
+  tar czf "$RESULT/.pack.tgz" -C "$(dirname "$OUT")" "$(basename "$OUT")" \
+    && mv "$RESULT/.pack.tgz" "$RESULT/gpu_speed.tgz"
+  cp "$OUT/stages.txt" "$RESULT/"
+}
+stage() {  # stage NAME LIMIT COMMAND...: run it if asked for and if time is left, then pack
+  local name=$1 limit=$2
+  shift 2
+  case " $STAGES " in *" $name "*) ;; *) return 0 ;; esac
+  local left=$(( TOTAL - ($(date +%s) - START) ))
+  if [ "$left" -lt "${MIN_STAGE:-60}" ]; then
+    echo "$name skipped: ${left} s left" >> "$OUT/stages.txt"
+    return 0
+  fi
+  [ "$left" -lt "$limit" ] && limit=$left
+  timeout "$limit" "$@" > "$OUT/$name.log" 2>&1
+  pack "$name" $?
+}
+
+# 1. PPO training with the depth camera (stairs, full curriculum), env steps per second with
+#    the updates included, and in the same process the raw env and Brax's humanoid.
+stage train "${TRAIN_LIMIT:-250}" python benchmarks/train_throughput.py --batch 4096 8192 \
+  --json "$OUT/train_throughput_gpu.json"
+# 2. Where the step time goes at 8192 envs (physics parts, depth, policy, PPO update).
+stage profile "${PROFILE_LIMIT:-150}" python benchmarks/profile_step.py --batch 8192 \
+  --json "$OUT/profile_gpu.json"
+# 3. The same training with bfloat16 networks (float32 parameters): its effect on throughput.
+stage bf16 "${BF16_LIMIT:-130}" python benchmarks/train_throughput.py \
+  ppo.network_dtype=bfloat16 --batch 8192 --no-compare --json "$OUT/train_throughput_bf16.json"
+# 4. The solver-iteration candidates from the CPU sweep (RESULTS.md), against the reference.
+stage physics "${PHYSICS_LIMIT:-240}" python benchmarks/physics_settings.py --setting "" \
+  --setting "sim.solver_iterations=2" --setting "sim.solver_iterations=1" \
+  --json "$OUT/physics_settings_gpu.json"
+cat "$OUT/stages.txt"
+tail -n 15 "$OUT"/*.log
