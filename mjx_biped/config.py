@@ -246,6 +246,11 @@ class PPOConfig:
     # Compute dtype of the networks' forward and backward passes (networks.NETWORK_DTYPES):
     # "bfloat16" is mixed precision (float32 parameters, optimiser and normaliser).
     network_dtype: str = "float32"
+    # Multiplies the policy's Gaussian std (pre-tanh; Brax's NormalTanhDistribution
+    # var_scale). At 1.0 (Brax's default) a fresh policy's std is softplus(0) = 0.69 before
+    # the tanh: torque noise with a std of about half of every joint's limit. Deterministic
+    # evaluation (the mean) does not see it.
+    action_std_scale: float = 1.0
 
 
 @dataclass(frozen=True)

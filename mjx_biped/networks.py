@@ -19,6 +19,7 @@ the float32 parameters through the casts.
 from __future__ import annotations
 
 import functools
+import math
 from typing import Any, Callable, Mapping, Sequence
 
 import jax
@@ -61,6 +62,14 @@ def compute_dtype(name: str) -> jnp.dtype:
     return jnp.dtype(name)
 
 
+def check_action_std_scale(scale: float) -> float:
+    """ppo.action_std_scale must be a finite number > 0."""
+    if not (scale > 0 and math.isfinite(scale)):
+        raise ValueError(f"action_std_scale must be a finite number > 0 (1 = Brax's std), "
+                         f"got {scale}")
+    return scale
+
+
 def _cast_floats(tree: Any, dtype: jnp.dtype) -> Any:
     return jax.tree_util.tree_map(
         lambda x: x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x, tree)
@@ -89,6 +98,7 @@ def make_networks(
     value_hidden: Sequence[int] = (256, 256, 128),
     activation: str = "swish",
     dtype: str = "float32",
+    action_std_scale: float = 1.0,
 ) -> ppo_networks.PPONetworks:
     """PPO policy (tanh-Gaussian) and value networks for a dict observation."""
     if not isinstance(observation_size, Mapping) or STATE_KEY not in observation_size:
@@ -96,16 +106,17 @@ def make_networks(
                          f"got {observation_size!r}")
     act = activation_fn(activation)
     compute = compute_dtype(dtype)
+    check_action_std_scale(action_std_scale)
     if compute == jnp.float32:
         return _make_float32_networks(observation_size, action_size, preprocess_observations_fn,
-                                      policy_hidden, value_hidden, act)
+                                      policy_hidden, value_hidden, act, action_std_scale)
     normalise = preprocess_observations_fn
 
     def preprocess(obs: jax.Array, processor_params: Any) -> jax.Array:
         return normalise(obs, processor_params).astype(compute)
 
     nets = _make_float32_networks(observation_size, action_size, preprocess, policy_hidden,
-                                  value_hidden, act)
+                                  value_hidden, act, action_std_scale)
     return ppo_networks.PPONetworks(
         policy_network=_in_dtype(nets.policy_network, compute),
         value_network=_in_dtype(nets.value_network, compute),
@@ -119,11 +130,16 @@ def _make_float32_networks(
     policy_hidden: Sequence[int],
     value_hidden: Sequence[int],
     act: Callable,
+    action_std_scale: float,
 ) -> ppo_networks.PPONetworks:
     """Brax's MLP (state only) or vision (CNN on pixels + MLP) PPO networks."""
     pixels = pixel_keys(observation_size)
+    # Brax's tanh-Gaussian with its std (softplus of the policy's output + 0.001) multiplied
+    # by action_std_scale: the policy's output layout (loc, scale) is the same for any scale.
+    dist = distribution.NormalTanhDistribution(event_size=action_size,
+                                               var_scale=action_std_scale)
     if not pixels:
-        return ppo_networks.make_ppo_networks(
+        nets = ppo_networks.make_ppo_networks(
             observation_size, action_size,
             preprocess_observations_fn=preprocess_observations_fn,
             policy_hidden_layer_sizes=tuple(policy_hidden),
@@ -132,12 +148,14 @@ def _make_float32_networks(
             policy_obs_key=STATE_KEY,
             value_obs_key=STATE_KEY,
         )
+        return ppo_networks.PPONetworks(policy_network=nets.policy_network,
+                                        value_network=nets.value_network,
+                                        parametric_action_distribution=dist)
     # The CNN slot: Brax's vision networks normalise only `state_obs_key` and feed every
     # "pixels/" key through its own CNN; other non-pixel keys are ignored.
     cnn = dict(cnn_output_channels=CNN_CHANNELS, cnn_kernel_size=CNN_KERNELS,
                cnn_stride=CNN_STRIDES, cnn_global_pool="avg")
     size = {k: tuple(observation_size[k]) for k in (STATE_KEY, *pixels)}
-    dist = distribution.NormalTanhDistribution(event_size=action_size)
     policy = brax_networks.make_policy_network_vision(
         size, dist.param_size, preprocess_observations_fn=preprocess_observations_fn,
         hidden_layer_sizes=list(policy_hidden), activation=act, state_obs_key=STATE_KEY, **cnn)
@@ -152,6 +170,7 @@ def network_factory(cfg: PPOConfig) -> Callable[..., ppo_networks.PPONetworks]:
     """The `network_factory` for `brax.training.agents.ppo.train`, sized by the config."""
     activation_fn(cfg.activation)  # fail early on a bad name
     compute_dtype(cfg.network_dtype)
+    check_action_std_scale(cfg.action_std_scale)
     return functools.partial(make_networks, policy_hidden=tuple(cfg.policy_hidden),
                              value_hidden=tuple(cfg.value_hidden), activation=cfg.activation,
-                             dtype=cfg.network_dtype)
+                             dtype=cfg.network_dtype, action_std_scale=cfg.action_std_scale)

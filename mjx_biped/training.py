@@ -165,6 +165,10 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         networks.compute_dtype(p.network_dtype)
     except ValueError as e:
         raise UsageError(f"ppo.network_dtype: {e}") from None
+    try:
+        networks.check_action_std_scale(p.action_std_scale)
+    except ValueError as e:
+        raise UsageError(f"ppo.{e}") from None
     return cfg
 
 

@@ -283,6 +283,30 @@ def test_network_factory_state_mlp_and_pixel_cnn() -> None:
         networks.network_factory(PPOConfig(activation="nope"))
 
 
+def test_action_std_scale_multiplies_the_exploration_std_only() -> None:
+    """ppo.action_std_scale scales the Gaussian's std; the mean (evaluation's action) is kept."""
+    shapes = {"state": (51,), "pixels/depth": (48, 48, 1)}
+    norm = running_statistics.init_state({"state": specs.Array((51,), jnp.float32)})
+    obs = {"state": jnp.ones((2, 51)), "pixels/depth": jnp.full((2, 48, 48, 1), 0.5)}
+    for size in ({"state": (51,)}, shapes):
+        nets = [networks.network_factory(PPOConfig(policy_hidden=(8,), value_hidden=(8,),
+                                                   action_std_scale=s))(
+            size, 12, preprocess_observations_fn=running_statistics.normalize)
+            for s in (1.0, 0.25)]
+        p = nets[0].policy_network.init(jax.random.PRNGKey(0))
+        logits = nets[0].policy_network.apply(norm, p, obs)
+        dists = [n.parametric_action_distribution.create_dist(logits) for n in nets]
+        assert np.allclose(dists[1].scale, 0.25 * dists[0].scale)
+        assert 0.6 < float(jnp.mean(dists[0].scale)) < 0.8  # Brax's softplus(~0) = 0.69
+        modes = [n.parametric_action_distribution.mode(logits) for n in nets]
+        assert np.array_equal(modes[0], modes[1])
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ValueError, match="action_std_scale must be a finite number > 0"):
+            networks.network_factory(PPOConfig(action_std_scale=bad))
+    with pytest.raises(training.UsageError, match="ppo.action_std_scale"):
+        training.resolve_config("flat", ["ppo.action_std_scale=0"], on_cpu=True)
+
+
 def test_bfloat16_networks_compute_in_bfloat16_on_float32_parameters() -> None:
     """Mixed precision: the same float32 parameters, bfloat16 matmuls, float32 out and grads."""
     small = dict(policy_hidden=(32,), value_hidden=(32,))
