@@ -162,32 +162,39 @@ def main(argv: list[str] | None = None) -> int:
     meta = run_meta()
     print(json.dumps(meta))
     rows = []
+
+    def emit(r: dict) -> None:
+        """Print a row and rewrite the JSON as soon as it is measured: a run cut off at its
+        time limit (a device call) keeps every row it finished."""
+        print(f"{r['env']:>26} batch {r['batch']:>6}: {r['steps_per_s']:>11,.0f} control steps/s "
+              f"(substeps {r['substeps']}, compile {r['compile_s']:.1f} s)", flush=True)
+        rows.append(r)
+        if args.json:
+            write_rows(args.json, meta, rows)
+
     for batch in args.batch:
-        group = []
+        group_start = len(rows)
         # Raw vmapped step (no auto-reset) and the training wrapper, physics only; then the
         # wrapper with the depth camera on its 20 Hz batch clock (what training runs).
         if not args.no_raw:
-            group.append(bench_ours(args.terrain, batch, args.steps, args.repeats, random, False,
-                                    args.overrides, depth=False))
-        group.append(bench_ours(args.terrain, batch, args.steps, args.repeats, random, True,
-                                args.overrides, depth=False))
+            emit(bench_ours(args.terrain, batch, args.steps, args.repeats, random, False,
+                            args.overrides, depth=False))
+        emit(bench_ours(args.terrain, batch, args.steps, args.repeats, random, True,
+                        args.overrides, depth=False))
         if not args.no_depth:
-            group.append(bench_ours(args.terrain, batch, args.steps, args.repeats, random, True,
-                                    args.overrides, depth=True))
-        if not args.no_humanoid:
-            group.append(bench_humanoid(batch, args.steps, args.repeats, random))
-        hum = next((r for r in group if r["env"] == "brax-humanoid-mjx"), None)
-        for r in group:
-            if hum is not None and r is not hum:
-                r["ratio_per_control_step"] = r["steps_per_s"] / hum["steps_per_s"]
-                r["ratio_per_substep"] = (r["steps_per_s"] * r["substeps"]) / (
-                    hum["steps_per_s"] * hum["substeps"])
-            print(f"{r['env']:>26} batch {batch:>6}: {r['steps_per_s']:>11,.0f} control steps/s "
-                  f"(substeps {r['substeps']}, compile {r['compile_s']:.1f} s)"
-                  + (f"  ours/humanoid: {r['ratio_per_control_step']:.2f} per control step, "
-                     f"{r['ratio_per_substep']:.2f} per substep" if "ratio_per_substep" in r else ""),
-                  flush=True)
-        rows.extend(group)
+            emit(bench_ours(args.terrain, batch, args.steps, args.repeats, random, True,
+                            args.overrides, depth=True))
+        if args.no_humanoid:
+            continue
+        hum = bench_humanoid(batch, args.steps, args.repeats, random)
+        emit(hum)
+        for r in rows[group_start:-1]:
+            r["ratio_per_control_step"] = r["steps_per_s"] / hum["steps_per_s"]
+            r["ratio_per_substep"] = (r["steps_per_s"] * r["substeps"]) / (
+                hum["steps_per_s"] * hum["substeps"])
+            print(f"{r['env']:>26} batch {batch:>6}: ours/humanoid "
+                  f"{r['ratio_per_control_step']:.2f} per control step, "
+                  f"{r['ratio_per_substep']:.2f} per substep", flush=True)
         if args.json:
             write_rows(args.json, meta, rows)
     return 0
