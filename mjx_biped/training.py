@@ -157,18 +157,14 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         evaluation.check_difficulty(cfg.eval_difficulty)
     except ValueError as e:
         raise UsageError(f"eval_difficulty: {e}") from None
-    try:
-        networks.activation_fn(p.activation)
-    except ValueError as e:
-        raise UsageError(f"ppo.activation: {e}") from None
-    try:
-        networks.compute_dtype(p.network_dtype)
-    except ValueError as e:
-        raise UsageError(f"ppo.network_dtype: {e}") from None
-    try:
-        networks.check_action_std_scale(p.action_std_scale)
-    except ValueError as e:
-        raise UsageError(f"ppo.{e}") from None
+    # The network settings, with the checks network_factory runs, named by their key.
+    for key, check in (("activation", networks.activation_fn),
+                       ("network_dtype", networks.compute_dtype),
+                       ("action_std_scale", networks.check_action_std_scale)):
+        try:
+            check(getattr(p, key))
+        except ValueError as e:
+            raise UsageError(f"ppo.{key}: {e}") from None
     return cfg
 
 
