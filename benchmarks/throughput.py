@@ -8,7 +8,7 @@ ours / humanoid per control step and per physics substep.
     python benchmarks/throughput.py --batch 1024 4096 8192 --json out.json   # GPU
 
 Each figure is the median of `--repeats` timed rollouts of `--steps` control steps inside
-one jitted lax.scan, after a warm-up call; compile time is the first call's wall time.
+one jitted lax.scan, after two warm-up calls; compile time is the first call's wall time.
 """
 
 from __future__ import annotations
@@ -48,11 +48,20 @@ def _rollout_fn(step: Callable, n_steps: int, action_size: int, batch: int, rand
 
 
 def _time(run: Callable, state: Any, repeats: int) -> tuple[float, list[float], Any]:
+    """Compile time (first call), then `repeats` timed calls.
+
+    A second, untimed call comes between them: a rollout's output state can differ from the
+    reset state in weak types alone (Brax's humanoid returns `done` and a metric as weakly
+    typed floats after a step but not after reset), and jit then compiles again for the new
+    input types. Without it the first timed repeat paid that second compile (13 s against
+    0.38 s on an H100)."""
     key = jax.random.PRNGKey(0)
     t0 = time.perf_counter()
     state = run(state, key)
     jax.block_until_ready(state)
     compile_s = time.perf_counter() - t0
+    state = run(state, jax.random.PRNGKey(repeats + 1))
+    jax.block_until_ready(state)
     times = []
     for i in range(repeats):
         t0 = time.perf_counter()
