@@ -2,14 +2,15 @@
 # Issue 8's GPU speed measurements in one device call of at most 10 minutes: end-to-end
 # training throughput with depth at 4096 and 8192 envs beside the raw env and Brax's
 # humanoid, the step profile at 8192 (PPO update included), bfloat16 networks, and the
-# solver-iteration candidates of the physics sweep. Run from the repo root on the GPU
+# solver-iteration candidates of the physics sweep; and issue 2's environment throughput rows
+# beside Brax's humanoid. Run from the repo root on the GPU
 # machine, after the preamble of ../shared/device/README.md, with OUT set (the device tool's
 # output folder) and MJX_BIPED_COMMIT set to the commit being measured:
 #
 #   MJX_BIPED_COMMIT=$(git rev-parse --short HEAD) bash benchmarks/gpu_speed.sh
 #   STAGES="profile physics" TOTAL=300 bash benchmarks/gpu_speed.sh   # a part of it
 #
-# STAGES (in order of worth, default all): train profile bf16 physics. Each stage gets its
+# STAGES (in order of worth, default all): train profile bf16 physics env. Each stage gets its
 # own limit, cut to what is left of TOTAL (s, the whole call); a stage with under MIN_STAGE
 # s left is skipped. Every benchmark here writes its JSON after each row, so a stage cut
 # off at its limit still returns the rows it finished. The work folder is packed into
@@ -21,7 +22,7 @@ RESULT=$OUT
 OUT=${WORK:-/tmp/gpu_speed}
 mkdir -p "$OUT" && rm -f "$OUT/stages.txt"
 TOTAL=${TOTAL:-570}
-STAGES=${STAGES:-train profile bf16 physics}
+STAGES=${STAGES:-train profile bf16 physics env}
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$OUT/gpu.txt" 2>&1
 echo "commit ${MJX_BIPED_COMMIT:-unknown}  date $(date -u +%F)" >> "$OUT/gpu.txt"
 pack() {  # atomically: a half-written archive never replaces the last whole one
@@ -46,7 +47,9 @@ stage() {  # stage NAME LIMIT COMMAND...: run it if asked for and if time is lef
 
 # 1. PPO training with the depth camera (stairs, full curriculum), env steps per second with
 #    the updates included, and in the same process the raw env and Brax's humanoid.
-stage train "${TRAIN_LIMIT:-250}" python benchmarks/train_throughput.py --batch 4096 8192 \
+#    8192 first (the aim's batch size); each batch size costs about three minutes, compiles
+#    mostly (training, its evaluation, the raw env with depth, the humanoid).
+stage train "${TRAIN_LIMIT:-420}" python benchmarks/train_throughput.py --batch 8192 4096 \
   --json "$OUT/train_throughput_gpu.json"
 # 2. Where the step time goes at 8192 envs (physics parts, depth, policy, PPO update).
 stage profile "${PROFILE_LIMIT:-150}" python benchmarks/profile_step.py --batch 8192 \
@@ -58,5 +61,9 @@ stage bf16 "${BF16_LIMIT:-130}" python benchmarks/train_throughput.py \
 stage physics "${PHYSICS_LIMIT:-240}" python benchmarks/physics_settings.py --setting "" \
   --setting "sim.solver_iterations=2" --setting "sim.solver_iterations=1" \
   --json "$OUT/physics_settings_gpu.json"
+# 5. Environment steps per second (training wrapper) at issue 2's three batch sizes, each
+#    beside Brax's humanoid: six compiles (about 40 s ours, 14 s the humanoid's).
+stage env "${ENV_LIMIT:-240}" python benchmarks/throughput.py --batch 8192 4096 1024 \
+  --steps 120 --repeats 3 --no-raw --no-depth --json "$OUT/throughput_gpu.json"
 cat "$OUT/stages.txt"
 tail -n 15 "$OUT"/*.log

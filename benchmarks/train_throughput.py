@@ -75,7 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=evaluation.arg_positive_int, default=120,
                    help="control steps of the raw rollouts")
     p.add_argument("--no-compare", action="store_true", help="skip the raw env and humanoid")
-    p.add_argument("--json", help="write the rows as JSON here (after every batch size)")
+    p.add_argument("--json", help="write the rows as JSON here (after every row)")
     p.add_argument("overrides", nargs="*", help="TrainConfig overrides")
     return p
 
@@ -99,19 +99,21 @@ def main(argv: list[str] | None = None) -> int:
     env_overrides = [o.removeprefix("env.") for o in args.overrides if o.startswith("env.")]
     depth = cfgs[0].env.depth.enabled
     rows = []
-    for batch in args.batch:
-        group = [bench_training(args.terrain, batch, args.epochs, args.updates, args.overrides)]
-        if not args.no_compare:
-            group.append(throughput.bench_ours(args.terrain, batch, args.steps, 3, False, True,
-                                               env_overrides, depth=depth))
-            group.append(throughput.bench_humanoid(batch, args.steps, 3, False))
-        for r in group:
-            sps = r.get("steps_per_s")
-            print(f"{r['env']:>28} batch {batch:>6}: "
-                  + (f"{sps:>11,.0f} env steps/s" if sps else "n/a"), flush=True)
-        rows += group
+
+    def record(r: dict) -> None:  # printed and written as soon as measured: a call cut off
+        rows.append(r)            # at its limit keeps every row it finished
+        sps = r.get("steps_per_s")
+        print(f"{r['env']:>28} batch {r['batch']:>6}: "
+              + (f"{sps:>11,.0f} env steps/s" if sps else "n/a"), flush=True)
         if args.json:
             throughput.write_rows(args.json, meta, rows)
+
+    for batch in args.batch:
+        record(bench_training(args.terrain, batch, args.epochs, args.updates, args.overrides))
+        if not args.no_compare:
+            record(throughput.bench_ours(args.terrain, batch, args.steps, 3, False, True,
+                                         env_overrides, depth=depth))
+            record(throughput.bench_humanoid(batch, args.steps, 3, False))
     return 0
 
 

@@ -83,25 +83,22 @@ def _members(tgz: pathlib.Path) -> list[str]:
 
 def test_first_learning_call(fake_bin: dict[str, str], tmp_path: pathlib.Path) -> None:
     work = tmp_path / "work"
-    calls = _run("gpu_first_learning.sh", fake_bin, [], tmp_path, WORK=str(work))
-    assert [c[0] for c in calls] == ["benchmarks/throughput.py"] * 2 + ["train.py"] + [
-        "eval.py"] * 2
-    for c in calls[:2]:
-        args = throughput.build_parser().parse_args(c[1:])
-        C.with_overrides(C.EnvConfig(), args.overrides)
-    assert throughput.build_parser().parse_args(calls[0][1:]).batch == [8192]
-    _check_train(calls[2][1:])
-    for c in calls[3:]:
+    calls = _run("gpu_first_learning.sh", fake_bin, ["ppo.action_std_scale=0.5"], tmp_path,
+                 WORK=str(work))
+    assert [c[0] for c in calls] == ["train.py"] + ["eval.py"] * 2
+    _check_train(calls[0][1:])
+    assert calls[0][-1] == "ppo.action_std_scale=0.5"  # the script's words reach train.py
+    for c in calls[1:]:
         evaluation.build_parser().parse_args(c[1:])
     stages = (work / "stages.txt").read_text().splitlines()
     assert [s.split(" rc=")[0] for s in stages if " rc=" in s] == [
-        "throughput 8192", "throughput 4096 1024", "train", "eval guide 0", "eval guide 1"]
+        "train", "eval guide 0", "eval guide 1"]
     assert all(" rc=0 " in s for s in stages if " rc=" in s)
     budget = int(next(s for s in stages if s.startswith("train budget")).split()[2])
-    assert 300 <= budget <= 570 - 2 * 70 - 20  # what the instant stand-ins leave of TOTAL
-    assert calls[2][calls[2].index("--time-budget") + 1] == str(budget)
+    assert 360 <= budget <= 570 - 2 * 90 - 20  # what the instant stand-ins leave of TOTAL
+    assert calls[0][calls[0].index("--time-budget") + 1] == str(budget)
     names = _members(pathlib.Path(fake_bin["OUT"]) / "gpu_first_learning.tgz")
-    assert {"work/flat_train.log", "work/throughput_8192.log", "work/stages.txt"} <= set(names)
+    assert {"work/flat_train.log", "work/flat_eval_guide1.log", "work/stages.txt"} <= set(names)
     ckpts = [n for n in names if "/checkpoints/0" in n]
     assert ckpts and all(n.endswith("000000002000") or "000000002000/" in n for n in ckpts)
 
@@ -137,16 +134,16 @@ def test_experiment_call(fake_bin: dict[str, str], tmp_path: pathlib.Path) -> No
     assert not any("000000000500" in n for n in names)
 
 
-def test_a_short_first_learning_call_returns_the_throughput_rows_alone(
-        fake_bin: dict[str, str], tmp_path: pathlib.Path) -> None:
-    # 300 s of device time: the throughput rows fit, a training run would be compile only.
+def test_a_short_first_learning_call_skips_training(fake_bin: dict[str, str],
+                                                    tmp_path: pathlib.Path) -> None:
+    # 300 s of device time: a training run would be compile only, so none starts.
     work = tmp_path / "work"
     calls = _run("gpu_first_learning.sh", fake_bin, [], tmp_path, WORK=str(work), TOTAL="300")
-    assert [c[0] for c in calls] == ["benchmarks/throughput.py"] * 2
+    assert calls == []
     stages = (work / "stages.txt").read_text()
     assert "training skipped" in stages and "skip train rc=0" in stages
     names = _members(pathlib.Path(fake_bin["OUT"]) / "gpu_first_learning.tgz")
-    assert "work/throughput_small.log" in names
+    assert "work/gpu.txt" in names
 
 
 def _check_speed_call(call: list[str]) -> str:
@@ -157,6 +154,11 @@ def _check_speed_call(call: list[str]) -> str:
         for batch in args.batch:
             training.resolve_config(args.terrain, args.overrides, num_envs=batch, on_cpu=False)
         return "bf16" if "ppo.network_dtype=bfloat16" in args.overrides else "train"
+    if script == "throughput.py":
+        args = throughput.build_parser().parse_args(argv)
+        C.with_overrides(C.EnvConfig(), args.overrides)
+        assert args.batch == [8192, 4096, 1024] and not args.no_humanoid  # issue 2's rows
+        return "env"
     if script == "profile_step.py":
         assert profile_step.build_parser().parse_args(argv).batch == [8192]
         return "profile"
@@ -170,14 +172,14 @@ def _check_speed_call(call: list[str]) -> str:
 def test_speed_call(fake_bin: dict[str, str], tmp_path: pathlib.Path) -> None:
     work = tmp_path / "work"
     calls = _run("gpu_speed.sh", fake_bin, [], tmp_path, WORK=str(work))
-    assert [_check_speed_call(c) for c in calls] == ["train", "profile", "bf16", "physics"]
+    assert [_check_speed_call(c) for c in calls] == ["train", "profile", "bf16", "physics", "env"]
     train = train_throughput.build_parser().parse_args(calls[0][1:])
-    assert train.batch == [4096, 8192] and not train.no_compare  # beside raw env and humanoid
+    assert train.batch == [8192, 4096] and not train.no_compare  # beside raw env and humanoid
     assert physics_settings.build_parser().parse_args(calls[3][1:]).setting == [
         "", "sim.solver_iterations=2", "sim.solver_iterations=1"]
     stages = (work / "stages.txt").read_text().splitlines()
     assert [s.split(" rc=")[0] for s in stages if " rc=" in s] == [
-        "train", "profile", "bf16", "physics"]
+        "train", "profile", "bf16", "physics", "env"]
     names = _members(pathlib.Path(fake_bin["OUT"]) / "gpu_speed.tgz")
     assert {"work/train.log", "work/physics.log", "work/gpu.txt", "work/stages.txt"} <= set(names)
 
@@ -192,4 +194,4 @@ def test_speed_call_runs_the_stages_asked_for_and_skips_what_time_does_not_allow
     calls = _run("gpu_speed.sh", fake_bin, [], tmp_path, WORK=str(work), TOTAL="50")
     assert calls == []  # under MIN_STAGE (60 s) left: nothing starts
     stages = (work / "stages.txt").read_text()
-    assert all(f"{name} skipped" in stages for name in ("train", "profile", "bf16", "physics"))
+    assert all(f"{name} skipped" in stages for name in ("train", "profile", "bf16", "physics", "env"))
