@@ -15,7 +15,11 @@ mean time of `--inner` back-to-back calls):
                  depth images; per control step of the batch it is that time x
                  ppo.num_updates_per_batch x batch / (batch_size x unroll_length), since
                  every collected transition is seen num_updates_per_batch times
-  ... (bfloat16) the policy and the PPO update again with ppo.network_dtype=bfloat16
+  ... [SETTING]  the policy and the PPO update again for each `--update-setting`: a set of
+                 ppo.* overrides (space-separated), e.g. "ppo.network_dtype=bfloat16"
+                 (the default's second setting), "ppo.cnn.strides=2,2,2 ppo.cnn.pool=none",
+                 "ppo.batch_size=1024 ppo.num_minibatches=8"; per control step with that
+                 setting's own minibatch size and updates per batch
 
 The rest of a control step (observation, reward, guide, termination, auto-reset) is the env
 step minus physics. The PPO figures use the default (GPU) PPO settings on every platform;
@@ -23,6 +27,7 @@ train_throughput.py measures the whole training loop.
 
     python benchmarks/profile_step.py --batch 64              # CPU
     python benchmarks/profile_step.py --batch 8192 --json out.json   # GPU
+    python benchmarks/profile_step.py --update-setting "" --update-setting "ppo.cnn.pool=none"
 """
 
 from __future__ import annotations
@@ -35,7 +40,6 @@ import sys
 import time
 from typing import Any, Callable
 
-import dataclasses
 import functools
 
 import jax
@@ -121,8 +125,23 @@ def _network_parts(tcfg: Any, obs_size: dict, action_size: int) -> tuple:
     return policy, update, (params, optimizer.init(params))
 
 
+DEFAULT_UPDATE_SETTINGS = ("", "ppo.network_dtype=bfloat16")
+
+
+def update_overrides(setting: str) -> list[str]:
+    """The TrainConfig overrides of one --update-setting (space-separated KEY=VALUE words)."""
+    return setting.split()
+
+
+def setting_label(setting: str) -> str:
+    """How a setting's rows are named: nothing for the defaults, else the setting itself."""
+    return f" [{setting}]" if setting.strip() else ""
+
+
 def profile(kind: str, batch: int, inner: int, repeats: int, warm_steps: int,
-            update_inner: int = 2) -> list[dict]:
+            update_inner: int = 2,
+            update_settings: tuple[str, ...] | list[str] = DEFAULT_UPDATE_SETTINGS
+            ) -> list[dict]:
     from mjx_biped import config as C
     from mjx_biped import make_env, wrappers
 
@@ -141,16 +160,9 @@ def profile(kind: str, batch: int, inner: int, repeats: int, warm_steps: int,
 
     from mjx_biped.config import TrainConfig
 
-    tcfg = TrainConfig()
     obs_size = {k: tuple(v) for k, v in env.observation_size.items()}
     obs = {"state": jnp.zeros((batch,) + tuple(env.observation_size["state"])),
            "pixels/depth": jnp.zeros((batch,) + tuple(env.observation_size["pixels/depth"]))}
-    networks = {dtype: _network_parts(dataclasses.replace(
-        tcfg, ppo=dataclasses.replace(tcfg.ppo, network_dtype=dtype)), obs_size,
-        env.action_size) for dtype in ("float32", "bfloat16")}
-    p = tcfg.ppo
-    transitions = _transitions(obs_size, env.action_size, p.batch_size, p.unroll_length)
-    update_per_step = p.num_updates_per_batch * batch / (p.batch_size * p.unroll_length)
 
     def physics(d):
         return jax.vmap(lambda x: jax.lax.fori_loop(0, substeps, lambda _, y: mjx.step(m, y), x))(d)
@@ -175,10 +187,17 @@ def profile(kind: str, batch: int, inner: int, repeats: int, warm_steps: int,
         ("solver", solver, data, float(substeps)),
         ("depth image", depth, data, 1.0 / image_period),
     ]
-    for dtype, (policy, update, update_arg) in networks.items():
-        suffix = "" if dtype == "float32" else f" ({dtype})"
-        parts += [("policy" + suffix, policy, obs, 1.0, inner),
-                  ("PPO update" + suffix, update, (*update_arg, transitions), update_per_step,
+    for setting in update_settings:
+        tcfg = C.with_overrides(TrainConfig(), update_overrides(setting))
+        policy, update, update_arg = _network_parts(tcfg, obs_size, env.action_size)
+        p = tcfg.ppo
+        transitions = _transitions(obs_size, env.action_size, p.batch_size, p.unroll_length)
+        # Every collected transition is seen num_updates_per_batch times, in minibatches of
+        # batch_size x unroll_length.
+        update_per_step = p.num_updates_per_batch * batch / (p.batch_size * p.unroll_length)
+        label = setting_label(setting)
+        parts += [("policy" + label, policy, obs, 1.0, inner),
+                  ("PPO update" + label, update, (*update_arg, transitions), update_per_step,
                    update_inner)]
     rows = []
     for name, fn, arg, per_step, *calls in parts:
@@ -207,18 +226,36 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repeats", type=positive, default=3)
     p.add_argument("--warm-steps", type=evaluation.arg_seed, default=60,
                    help="control steps walked first (an integer >= 0)")
+    p.add_argument("--update-setting", action="append", default=None, metavar="OVERRIDES",
+                   help="ppo.* overrides (space-separated) for one more policy + PPO "
+                        "update row; repeatable; \"\" is the defaults (default: \"\" and "
+                        "\"ppo.network_dtype=bfloat16\")")
     p.add_argument("--json", help="write the rows as JSON here")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    from mjx_biped import training
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    settings = args.update_setting if args.update_setting is not None else list(
+        DEFAULT_UPDATE_SETTINGS)
+    for setting in settings:  # every setting checked before anything compiles
+        others = [w for w in update_overrides(setting) if not w.startswith("ppo.")]
+        if others:  # the env (and its batch of states) is the same for every setting
+            parser.error(f"--update-setting {setting!r}: only ppo.* keys vary the networks "
+                         f"and the update, got {' '.join(others)}")
+        try:
+            training.resolve_config(args.terrain, update_overrides(setting), on_cpu=False)
+        except training.UsageError as e:
+            parser.error(f"--update-setting {setting!r}: {e}")
     meta = throughput.run_meta()
     print(json.dumps(meta), flush=True)
     rows = []
     for batch in args.batch:
         group = profile(args.terrain, batch, args.inner, args.repeats, args.warm_steps,
-                        args.update_inner)
+                        args.update_inner, settings)
         for r in group:
             print(f"{r['part']:>21} batch {batch:>6}: {r['ms_per_control_step']:9.3f} ms per "
                   f"control step ({100 * r['share_of_env_step']:5.1f}% of the env step; "

@@ -223,6 +223,24 @@ class EnvConfig:
 
 
 @dataclass(frozen=True)
+class CNNConfig:
+    """The depth-image CNN of the policy and value networks (networks.py: Brax's VisionMLP,
+    each convolution "SAME"-padded and followed by a ReLU; one entry per convolution).
+
+    The default's multiply-adds per 48x48 image: 0.23M + 0.66M + 1.33M (the stride-1 third
+    layer is 60% of them), in each of the two networks. `pool` is how the last feature map
+    becomes the MLP's input: "avg" or "max" over the image (one number per channel: where
+    a feature is is lost), "spatial_softmax" (its expected x, y per channel) or "none"
+    (flattened: every position kept).
+    """
+
+    channels: tuple[int, ...] = (16, 32, 32)
+    kernels: tuple[int, ...] = (5, 3, 3)
+    strides: tuple[int, ...] = (2, 2, 1)
+    pool: str = "avg"
+
+
+@dataclass(frozen=True)
 class PPOConfig:
     """Brax PPO hyperparameters (passed to brax.training.agents.ppo.train)."""
 
@@ -251,6 +269,7 @@ class PPOConfig:
     # the tanh: torque noise with a std of about half of every joint's limit. Deterministic
     # evaluation (the mean) does not see it.
     action_std_scale: float = 1.0
+    cnn: CNNConfig = field(default_factory=CNNConfig)  # used when the depth camera is on
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,7 @@
 The observation is a dict. `obs["state"]` (the 51-number robot state) goes through Brax's
 running mean/std normaliser and an MLP. Keys starting with "pixels/" (the depth image, added
 by a later issue) are not normalised: when any is present, each goes through a small CNN
-(Brax's `VisionMLP`) whose features are concatenated with the normalised state before the
+(Brax's `VisionMLP`, laid out by `ppo.cnn`) whose features are concatenated with the normalised state before the
 MLP. With no pixel keys the networks are exactly Brax's `make_ppo_networks` on "state".
 
 `network_factory(ppo_cfg)` gives the `network_factory` argument of `ppo.train`; the same
@@ -28,15 +28,13 @@ from brax.training import distribution, types
 from brax.training import networks as brax_networks
 from brax.training.agents.ppo import networks as ppo_networks
 
-from mjx_biped.config import PPOConfig
+from mjx_biped.config import CNNConfig, PPOConfig
 
 STATE_KEY = "state"
 PIXEL_PREFIX = "pixels/"
 
-# A CNN for a 48x48 depth image: three strided convolutions, global average pooling.
-CNN_CHANNELS = (16, 32, 32)
-CNN_KERNELS = (5, 3, 3)
-CNN_STRIDES = (2, 2, 1)
+# How the CNN's last feature map becomes the MLP's input (ppo.cnn.pool; Brax's names).
+CNN_POOLS = ("avg", "max", "spatial_softmax", "none")
 
 # Compute dtypes the networks may run in (ppo.network_dtype); parameters stay float32.
 NETWORK_DTYPES = ("float32", "bfloat16")
@@ -70,6 +68,23 @@ def check_action_std_scale(scale: float) -> float:
     return scale
 
 
+def check_cnn(cnn: CNNConfig) -> CNNConfig:
+    """ppo.cnn: equally long, non-empty lists of positive integers and a known pool (the
+    messages name the ppo.cnn keys)."""
+    lists = {"channels": cnn.channels, "kernels": cnn.kernels, "strides": cnn.strides}
+    for name, values in lists.items():
+        if not values or not all(isinstance(v, int) and v > 0 for v in values):
+            raise ValueError(f"ppo.cnn.{name} must be a non-empty list of positive integers "
+                             f"(one per convolution), got {values!r}")
+    if len({len(v) for v in lists.values()}) > 1:
+        raise ValueError("ppo.cnn.channels, ppo.cnn.kernels and ppo.cnn.strides need one entry per "
+                         f"convolution each, got {len(cnn.channels)}, {len(cnn.kernels)} "
+                         f"and {len(cnn.strides)}")
+    if cnn.pool not in CNN_POOLS:
+        raise ValueError(f"unknown ppo.cnn.pool {cnn.pool!r}; valid: {', '.join(CNN_POOLS)}")
+    return cnn
+
+
 def _cast_floats(tree: Any, dtype: jnp.dtype) -> Any:
     return jax.tree_util.tree_map(
         lambda x: x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x, tree)
@@ -99,6 +114,7 @@ def make_networks(
     activation: str = "swish",
     dtype: str = "float32",
     action_std_scale: float = 1.0,
+    cnn: CNNConfig = CNNConfig(),
 ) -> ppo_networks.PPONetworks:
     """PPO policy (tanh-Gaussian) and value networks for a dict observation."""
     if not isinstance(observation_size, Mapping) or STATE_KEY not in observation_size:
@@ -107,16 +123,17 @@ def make_networks(
     act = activation_fn(activation)
     compute = compute_dtype(dtype)
     check_action_std_scale(action_std_scale)
+    check_cnn(cnn)
     if compute == jnp.float32:
         return _make_float32_networks(observation_size, action_size, preprocess_observations_fn,
-                                      policy_hidden, value_hidden, act, action_std_scale)
+                                      policy_hidden, value_hidden, act, action_std_scale, cnn)
     normalise = preprocess_observations_fn
 
     def preprocess(obs: jax.Array, processor_params: Any) -> jax.Array:
         return normalise(obs, processor_params).astype(compute)
 
     nets = _make_float32_networks(observation_size, action_size, preprocess, policy_hidden,
-                                  value_hidden, act, action_std_scale)
+                                  value_hidden, act, action_std_scale, cnn)
     return ppo_networks.PPONetworks(
         policy_network=_in_dtype(nets.policy_network, compute),
         value_network=_in_dtype(nets.value_network, compute),
@@ -131,6 +148,7 @@ def _make_float32_networks(
     value_hidden: Sequence[int],
     act: Callable,
     action_std_scale: float,
+    cnn: CNNConfig,
 ) -> ppo_networks.PPONetworks:
     """Brax's MLP (state only) or vision (CNN on pixels + MLP) PPO networks."""
     pixels = pixel_keys(observation_size)
@@ -153,8 +171,8 @@ def _make_float32_networks(
                                         parametric_action_distribution=dist)
     # The CNN slot: Brax's vision networks normalise only `state_obs_key` and feed every
     # "pixels/" key through its own CNN; other non-pixel keys are ignored.
-    cnn = dict(cnn_output_channels=CNN_CHANNELS, cnn_kernel_size=CNN_KERNELS,
-               cnn_stride=CNN_STRIDES, cnn_global_pool="avg")
+    cnn = dict(cnn_output_channels=tuple(cnn.channels), cnn_kernel_size=tuple(cnn.kernels),
+               cnn_stride=tuple(cnn.strides), cnn_global_pool=cnn.pool)
     size = {k: tuple(observation_size[k]) for k in (STATE_KEY, *pixels)}
     policy = brax_networks.make_policy_network_vision(
         size, dist.param_size, preprocess_observations_fn=preprocess_observations_fn,
@@ -171,6 +189,8 @@ def network_factory(cfg: PPOConfig) -> Callable[..., ppo_networks.PPONetworks]:
     activation_fn(cfg.activation)  # fail early on a bad name
     compute_dtype(cfg.network_dtype)
     check_action_std_scale(cfg.action_std_scale)
+    check_cnn(cfg.cnn)
     return functools.partial(make_networks, policy_hidden=tuple(cfg.policy_hidden),
                              value_hidden=tuple(cfg.value_hidden), activation=cfg.activation,
-                             dtype=cfg.network_dtype, action_std_scale=cfg.action_std_scale)
+                             dtype=cfg.network_dtype, action_std_scale=cfg.action_std_scale,
+                             cnn=cfg.cnn)

@@ -165,6 +165,10 @@ def validate(cfg: TrainConfig) -> TrainConfig:
             check(getattr(p, key))
         except ValueError as e:
             raise UsageError(f"ppo.{key}: {e}") from None
+    try:
+        networks.check_cnn(p.cnn)  # its messages name the ppo.cnn keys themselves
+    except ValueError as e:
+        raise UsageError(str(e)) from None
     return cfg
 
 

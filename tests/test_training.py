@@ -283,6 +283,44 @@ def test_network_factory_state_mlp_and_pixel_cnn() -> None:
         networks.network_factory(PPOConfig(activation="nope"))
 
 
+def test_cnn_layout_follows_ppo_cnn() -> None:
+    """ppo.cnn sets the convolutions (kernel shapes and strides) and the pooling; a bad
+    layout is a ValueError from the factory and a one-line UsageError naming the key."""
+    norm = running_statistics.init_state({"state": specs.Array((51,), jnp.float32)})
+    shapes = {"state": (51,), "pixels/depth": (48, 48, 1)}
+    obs = {"state": jnp.zeros((2, 51)), "pixels/depth": jnp.full((2, 48, 48, 1), 0.5)}
+
+    def policy_params(cnn: config_lib.CNNConfig) -> tuple[dict, dict]:
+        net = networks.network_factory(PPOConfig(policy_hidden=(8,), value_hidden=(8,),
+                                                 cnn=cnn))(
+            shapes, 12, preprocess_observations_fn=running_statistics.normalize)
+        p = net.policy_network.init(jax.random.PRNGKey(0))
+        assert net.policy_network.apply(norm, p, obs).shape == (2, 24)
+        flat = {jax.tree_util.keystr(k): v.shape
+                for k, v in jax.tree_util.tree_flatten_with_path(p)[0]}
+        return ({k: v for k, v in flat.items() if "Conv" in k and "kernel" in k},
+                {k: v for k, v in flat.items() if "hidden_0" in k and "kernel" in k})
+
+    convs, dense = policy_params(config_lib.CNNConfig())
+    assert sorted(convs.values()) == sorted([(5, 5, 1, 16), (3, 3, 16, 32), (3, 3, 32, 32)])
+    assert list(dense.values()) == [(32 + 51, 8)]  # average-pooled: one number per channel
+    # Two convolutions, strides 4 and 2, flattened: 48 / 4 / 2 = 6, so 6 x 6 x 8 features.
+    convs, dense = policy_params(config_lib.CNNConfig(channels=(4, 8), kernels=(3, 3),
+                                                      strides=(4, 2), pool="none"))
+    assert sorted(convs.values()) == sorted([(3, 3, 1, 4), (3, 3, 4, 8)])
+    assert list(dense.values()) == [(6 * 6 * 8 + 51, 8)]
+    for bad, words in ((dict(channels=(16, 32)), "one entry per convolution"),
+                       (dict(strides=(2, 0, 1)), "ppo.cnn.strides"),
+                       (dict(channels=()), "ppo.cnn.channels"),
+                       (dict(pool="mean"), "spatial_softmax")):
+        with pytest.raises(ValueError, match=words):
+            networks.network_factory(PPOConfig(cnn=config_lib.CNNConfig(**bad)))
+    with pytest.raises(training.UsageError, match="ppo.cnn.pool"):
+        training.resolve_config("flat", ["ppo.cnn.pool=mean"], on_cpu=True)
+    cfg = training.resolve_config("flat", ["ppo.cnn.strides=2,2,2"], on_cpu=True)
+    assert cfg.ppo.cnn.strides == (2, 2, 2)
+
+
 def test_action_std_scale_multiplies_the_exploration_std_only() -> None:
     """ppo.action_std_scale scales the Gaussian's std; the mean (evaluation's action) is kept."""
     shapes = {"state": (51,), "pixels/depth": (48, 48, 1)}
