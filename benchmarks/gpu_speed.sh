@@ -51,8 +51,16 @@ stage() {  # stage NAME LIMIT COMMAND...: run it if asked for and if time is lef
 #    mostly (training, its evaluation, the raw env with depth, the humanoid).
 stage train "${TRAIN_LIMIT:-420}" python benchmarks/train_throughput.py --batch 8192 4096 \
   --json "$OUT/train_throughput_gpu.json"
-# 2. Where the step time goes at 8192 envs (physics parts, depth, policy, PPO update).
-stage profile "${PROFILE_LIMIT:-150}" python benchmarks/profile_step.py --batch 8192 \
+# 2. Where the step time goes at 8192 envs (physics parts, depth, policy, PPO update), and
+#    the PPO update's levers (it was 68% of a training step at c57d73a): bfloat16, a cheaper
+#    CNN that keeps where things are (stride 2 throughout, flattened), 4x larger minibatches
+#    (the same data per round), half the updates per batch, and all of them together.
+stage profile "${PROFILE_LIMIT:-200}" python benchmarks/profile_step.py --batch 8192 \
+  --update-setting "" --update-setting "ppo.network_dtype=bfloat16" \
+  --update-setting "ppo.cnn.strides=2,2,2 ppo.cnn.pool=none" \
+  --update-setting "ppo.batch_size=1024 ppo.num_minibatches=8" \
+  --update-setting "ppo.num_updates_per_batch=2" \
+  --update-setting "ppo.network_dtype=bfloat16 ppo.cnn.strides=2,2,2 ppo.cnn.pool=none ppo.batch_size=1024 ppo.num_minibatches=8" \
   --json "$OUT/profile_gpu.json"
 # 3. The same training with bfloat16 networks (float32 parameters): its effect on throughput.
 stage bf16 "${BF16_LIMIT:-130}" python benchmarks/train_throughput.py \

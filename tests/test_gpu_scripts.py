@@ -160,7 +160,12 @@ def _check_speed_call(call: list[str]) -> str:
         assert args.batch == [8192, 4096, 1024] and not args.no_humanoid  # issue 2's rows
         return "env"
     if script == "profile_step.py":
-        assert profile_step.build_parser().parse_args(argv).batch == [8192]
+        args = profile_step.build_parser().parse_args(argv)
+        assert args.batch == [8192] and "" in args.update_setting  # the defaults' row too
+        for setting in args.update_setting:
+            words = profile_step.update_overrides(setting)
+            assert all(w.startswith("ppo.") for w in words), setting
+            training.resolve_config(args.terrain, words, on_cpu=False)
         return "profile"
     assert script == "physics_settings.py", call
     args = physics_settings.build_parser().parse_args(argv)
