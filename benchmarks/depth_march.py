@@ -10,6 +10,7 @@ fractions of pixels within 1 cm and 5 cm, and the worst error, are reported. The
 
     python benchmarks/depth_march.py --samples 24 32 40 48 64 80 --json march.json
     python benchmarks/depth_march.py --samples 40 80 --batch 8192 --terrain stairs  # GPU
+    python benchmarks/depth_march.py --samples 16 24 48 --band both   # the height band's effect
 """
 
 from __future__ import annotations
@@ -120,28 +121,34 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--batch", type=int, default=0,
                         help="also time one image for this many envs (0: accuracy only)")
     parser.add_argument("--repeats", type=evaluation.arg_positive_int, default=5)
+    parser.add_argument("--band", choices=["on", "off", "both"], default="on",
+                        help="march only inside the terrain's height band in range "
+                             "(depth.march_band; default on), over all of near..far (off), "
+                             "or each count both ways")
     parser.add_argument("--json", default=None, help="write the rows here (atomically)")
     args = parser.parse_args(argv)
+    bands = {"on": [True], "off": [False], "both": [False, True]}[args.band]
     if any(s < 2 for s in args.samples):
         parser.error(f"--samples must each be >= 2 (near and far), got {args.samples}")
     if args.batch < 0:
         parser.error(f"--batch must be >= 0, got {args.batch}")
     meta, rows = run_meta(), []
-    print(f"{'terrain':8} {'samples':>7} {'<1cm':>7} {'<5cm':>7} {'max err':>8}"
+    print(f"{'terrain':8} {'samples':>7} {'band':>4} {'<1cm':>7} {'<5cm':>7} {'max err':>8}"
           + (f" {'ms/image':>9}" if args.batch else ""))
     for kind in args.terrain:
-        for samples in args.samples:
+        for samples, band in [(s, b) for s in args.samples for b in bands]:
             base = EnvConfig()
-            cfg = dataclasses.replace(base, depth=dataclasses.replace(base.depth,
-                                                                      march_samples=samples))
+            cfg = dataclasses.replace(base, depth=dataclasses.replace(
+                base.depth, march_samples=samples, march_band=band))
             env = make_env(kind, cfg, n_levels=1, n_variants=1, levels=(args.difficulty,))
             row = {"terrain": kind, "difficulty": args.difficulty, "samples": samples,
-                   **accuracy(env, args.poses)}
+                   "band": band, **accuracy(env, args.poses)}
             if args.batch:
                 sec, compile_s = image_seconds(env, args.batch, args.repeats)
                 row.update(batch=args.batch, ms_per_image=sec * 1e3, compile_s=compile_s)
             rows.append(row)
-            print(f"{kind:8} {samples:7d} {row['within_1cm']:7.2%} {row['within_5cm']:7.2%} "
+            print(f"{kind:8} {samples:7d} {'on' if band else 'off':>4} "
+                  f"{row['within_1cm']:7.2%} {row['within_5cm']:7.2%} "
                   f"{row['max_error_m']:8.3f}"
                   + (f" {row['ms_per_image']:9.2f}" if args.batch else ""), flush=True)
             if args.json:

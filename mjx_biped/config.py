@@ -164,10 +164,15 @@ class DepthConfig:
     near: float = 0.25  # m, depth 0 (closer reads 0)
     far: float = 2.0  # m, depth 1 (farther or no hit reads 1)
     rate_hz: float = 20.0  # image updates per second (held in between)
-    # Heightfield samples along each ray, near to far. 48 (was 80): pixels within 1 cm of
-    # mj_ray at d10 99.30% (hurdles) to 99.71% (steps) against 99.66-99.91% at 80, and 22%
-    # less time per image on the CPU (benchmarks/depth_march.py; RESULTS.md).
-    march_samples: int = 48
+    # Heightfield samples along each ray's march (benchmarks/depth_march.py; RESULTS.md).
+    # 40 (was 48, before that 80), with march_band: pixels within 1 cm of mj_ray at d10
+    # 99.31% (hurdles) to 99.91% (gaps), the worst terrain as good as 48 samples over all of
+    # near..far (99.30%, hurdles), and every terrain ahead of 40 without it (99.02-99.52%).
+    march_samples: int = 40
+    # March each ray only where it is inside the height band (lowest..highest surface) of
+    # the terrain within `far` of the camera, instead of over all of near..far: the same
+    # samples closer together (sensing.march_heightfield).
+    march_band: bool = True
     respawn_budget: int = 64  # images rendered per step for envs that respawn (wrapper)
 
     @property

@@ -132,6 +132,11 @@ class BipedEnv(Env):
         # A landing sooner than 0.4 of a step after the last one is the lifted foot chattering.
         self._min_swing_steps = max(1, int(round(0.4 * cfg.gait.step_time * cfg.sim.control_hz)))
         self._camera_dirs = jnp.asarray(sensing.camera_directions(cfg.depth))
+        # Lowest and highest surface per block of cells: each image marches its rays only
+        # through the height band of the terrain in range (DepthConfig.march_band).
+        block = max(1, int(round(sensing.BAND_BLOCK_M / grid.cell)))
+        block_lo, block_hi = sensing.height_blocks(grid.heights, block)
+        self._height_blocks = (jnp.asarray(block_lo), jnp.asarray(block_hi), block)
         self.depth_every = int(round(cfg.sim.control_hz / cfg.depth.rate_hz))
 
     # ---- Brax Env interface -----------------------------------------------------------
@@ -273,7 +278,7 @@ class BipedEnv(Env):
             return self._blank_depth()
         return sensing.depth_image(self.cfg.depth, self.mjx_model, data, self._camera_dirs,
                                    self.tables.heights, self.tables.cell, self.tables.origin,
-                                   self.robot)
+                                   self.robot, self._height_blocks)
 
     def with_depth(self, state: State, image: jax.Array) -> State:
         """`state` holding `image` as its current depth image (and observation)."""

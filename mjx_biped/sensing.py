@@ -154,28 +154,93 @@ def depth_rays(cfg: DepthConfig, directions: jax.Array, base_pos: jax.Array,
     return origin, directions @ rot.T
 
 
+# Side of the blocks whose lowest and highest heights bound the surface near the camera
+# (height_blocks / height_band): small enough that a window of them hugs the terrain in
+# view, large enough that the window is a few hundred lookups against the march's ~10^5.
+BAND_BLOCK_M = 0.25
+
+
+def height_blocks(heights: np.ndarray, block: int) -> tuple[np.ndarray, np.ndarray]:
+    """(lowest, highest) surface height per block of `block` x `block` heightfield cells.
+
+    Cell (i, j) spans the corners (i..i+1, j..j+1), and the surface over it (two planar
+    triangles) lies between their lowest and highest height; block (bi, bj) holds cells
+    bi*block .. (bi+1)*block - 1 along x (likewise y), the last block padded with edge
+    cells. Computed once per terrain grid, on the host.
+    """
+    h = np.asarray(heights, np.float32)
+    corners = np.stack([h[:-1, :-1], h[1:, :-1], h[:-1, 1:], h[1:, 1:]])
+    cell_lo, cell_hi = corners.min(0), corners.max(0)  # (nx - 1, ny - 1)
+    cx, cy = cell_lo.shape
+    bx, by = -(-cx // block), -(-cy // block)
+    pad = ((0, bx * block - cx), (0, by * block - cy))
+
+    def reduce(a: np.ndarray, fn) -> np.ndarray:
+        a = np.pad(a, pad, mode="edge").reshape(bx, block, by, block)
+        return fn(fn(a, axis=3), axis=1)
+
+    return reduce(cell_lo, np.min), reduce(cell_hi, np.max)
+
+
+def height_band(block_lo: jax.Array, block_hi: jax.Array, block: int, cell: float,
+                grid_origin: jax.Array, center: jax.Array, radius: float
+                ) -> tuple[jax.Array, jax.Array]:
+    """(lowest, highest) surface height anywhere within `radius` (m) of world xy `center`.
+
+    A square window of blocks around `center` (a static size, shifted inward at the grid's
+    edges, where `ground_height` clamps to the edge cells, which the shifted window holds).
+    """
+    nbx, nby = block_lo.shape
+    span = int(np.ceil(2 * radius / (cell * block))) + 2  # blocks a 2-radius square can touch
+    wx, wy = min(span, nbx), min(span, nby)
+    n_cells = jnp.array([nbx * block, nby * block], jnp.float32)
+    g = jnp.clip((center - radius - grid_origin) / cell, 0.0, n_cells - 1.0)
+    first = jnp.floor(g).astype(jnp.int32) // block
+    start = jnp.clip(first, 0, jnp.array([nbx - wx, nby - wy]))
+    lo = jax.lax.dynamic_slice(block_lo, (start[0], start[1]), (wx, wy))
+    hi = jax.lax.dynamic_slice(block_hi, (start[0], start[1]), (wx, wy))
+    return jnp.min(lo), jnp.max(hi)
+
+
 def march_heightfield(heights: jax.Array, cell: float, grid_origin: jax.Array,
                       origin: jax.Array, dirs: jax.Array, near: float, far: float,
-                      samples: int) -> jax.Array:
+                      samples: int, band: tuple[jax.Array, jax.Array] | None = None
+                      ) -> jax.Array:
     """Distance along each ray to the heightfield surface (far where none within range).
 
-    Samples the ray at `samples` evenly spaced distances from near to far, finds the first
-    sample below the surface and refines the crossing by two secant steps on the height
-    difference (the surface is piecewise planar, so this lands well under a cell).
-    A ray already under the surface at `near` reads near.
+    Samples the ray at `samples` evenly spaced distances, finds the first sample below the
+    surface and refines the crossing by two secant steps on the height difference (the
+    surface is piecewise planar, so this lands well under a cell). A ray already under the
+    surface where its march starts reads that distance (`near` without a band).
+
+    Without `band` the samples span near..far. With `band` = (lowest, highest) surface
+    height within reach (`height_band`), each ray is marched only over the part of
+    near..far where it is inside that height range: above it the ray cannot have met the
+    surface, below it it must have. The same samples then lie closer together (on flat
+    ground the part is a few millimetres), so fewer buy the same accuracy.
     """
-    step = (far - near) / (samples - 1)
+    n = dirs.shape[0]
+    t_start, t_end = jnp.full(n, near), jnp.full(n, far)
+    if band is not None:
+        lo, hi = band[0] - 1e-3, band[1] + 1e-3  # margin: strictly outside at the ends
+        dz, oz = dirs[:, 2], origin[2]
+        down = dz < -1e-6
+        # Rays that do not descend never leave the band downward; above it they never hit.
+        t_in = jnp.where(down, (oz - hi) / jnp.where(down, -dz, 1.0),
+                         jnp.where(oz <= hi, near, jnp.inf))
+        t_out = jnp.where(down, (oz - lo) / jnp.where(down, -dz, 1.0), jnp.inf)
+        t_start = jnp.clip(t_in, near, far)
+        t_end = jnp.clip(t_out, near, far)
+    step = (t_end - t_start) / (samples - 1)
 
     def gap(t: jax.Array) -> jax.Array:  # ray height above the surface at distance t
         p = origin + t[:, None] * dirs
         return p[:, 2] - ground_height(heights, cell, grid_origin, p[:, :2])
 
-    n = dirs.shape[0]
-
     def body(k, carry):
         hit, t_lo, g_lo, t_hi, g_hi = carry
-        t = near + k * step
-        g = gap(jnp.full((n,), t))
+        t = t_start + k * step
+        g = gap(t)
         first = (~hit) & (g <= 0)
         t_lo = jnp.where(hit | first, t_lo, t)
         g_lo = jnp.where(hit | first, g_lo, g)
@@ -183,8 +248,7 @@ def march_heightfield(heights: jax.Array, cell: float, grid_origin: jax.Array,
         g_hi = jnp.where(first, g, g_hi)
         return hit | first, t_lo, g_lo, t_hi, g_hi
 
-    init = (jnp.zeros(n, bool), jnp.full(n, near), gap(jnp.full((n,), near)),
-            jnp.full(n, far), jnp.zeros(n))
+    init = (jnp.zeros(n, bool), t_start, gap(t_start), jnp.full(n, far), jnp.zeros(n))
     inside = init[2] <= 0
     hit, t_lo, g_lo, t_hi, g_hi = jax.lax.fori_loop(1, samples, body, init)
     # Two secant refinements inside the bracketing interval [t_lo, t_hi].
@@ -195,7 +259,7 @@ def march_heightfield(heights: jax.Array, cell: float, grid_origin: jax.Array,
         t_hi, g_hi = jnp.where(below, t_mid, t_hi), jnp.where(below, g_mid, g_hi)
         t_lo, g_lo = jnp.where(below, t_lo, t_mid), jnp.where(below, g_lo, g_mid)
     t_hit = t_lo + (t_hi - t_lo) * g_lo / jnp.maximum(g_lo - g_hi, 1e-9)
-    return jnp.where(inside, near, jnp.where(hit, t_hit, far))
+    return jnp.where(inside, t_start, jnp.where(hit, t_hit, far))
 
 
 def robot_ray_distances(model: mjx.Model, data: mjx.Data, origin: jax.Array, dirs: jax.Array
@@ -209,13 +273,23 @@ def robot_ray_distances(model: mjx.Model, data: mjx.Data, origin: jax.Array, dir
 
 
 def depth_image(cfg: DepthConfig, model: mjx.Model, data: mjx.Data, directions: jax.Array,
-                heights: jax.Array, cell: float, grid_origin: jax.Array, robot: Robot
-                ) -> jax.Array:
-    """The (H, W, 1) depth image in [0, 1] for one env's state."""
+                heights: jax.Array, cell: float, grid_origin: jax.Array, robot: Robot,
+                blocks: tuple[jax.Array, jax.Array, int] | None = None) -> jax.Array:
+    """The (H, W, 1) depth image in [0, 1] for one env's state.
+
+    `blocks` = (`height_blocks` lowest, highest, cells per block) of the grid: with it (and
+    `cfg.march_band`) each ray is marched only inside the height band of the terrain
+    within the camera's range.
+    """
     pos, _, rpy = base_pose(data, robot)
     origin, dirs = depth_rays(cfg, directions, pos, rpy[2])
+    band = None
+    if blocks is not None and cfg.march_band:
+        # Any point of a ray within `far` of the camera is within `far` of it horizontally.
+        band = height_band(blocks[0], blocks[1], blocks[2], cell, grid_origin, origin[:2],
+                           cfg.far)
     t_terrain = march_heightfield(heights, cell, grid_origin, origin, dirs, cfg.near, cfg.far,
-                                  cfg.march_samples)
+                                  cfg.march_samples, band)
     t = jnp.minimum(t_terrain, robot_ray_distances(model, data, origin, dirs))
     value = (jnp.clip(t, cfg.near, cfg.far) - cfg.near) / (cfg.far - cfg.near)
     return value.reshape(cfg.height, cfg.width, 1)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import pathlib
 import sys
 
@@ -121,3 +122,60 @@ def test_depth_off_has_no_pixels():
     cfg = dataclasses.replace(cfg, depth=dataclasses.replace(cfg.depth, enabled=False))
     env = make_env("flat", cfg, n_levels=1, n_variants=1)
     assert set(env.observation_size) == {"state"}
+
+
+# ---- the height band (depth.march_band) ---------------------------------------------------
+
+
+def test_height_blocks_bound_every_cell_they_hold() -> None:
+    """Each block's (lowest, highest) is that of the corners of its cells, edge blocks too."""
+    h = np.random.default_rng(0).normal(size=(30, 17)).astype(np.float32)
+    block = 4
+    lo, hi = sensing.height_blocks(h, block)
+    assert lo.shape == hi.shape == (8, 4)  # 29 and 16 cells in blocks of 4
+    for bi in range(8):
+        for bj in range(4):
+            corners = h[bi * block: min((bi + 1) * block, 29) + 1,
+                        bj * block: min((bj + 1) * block, 16) + 1]
+            assert lo[bi, bj] == corners.min() and hi[bi, bj] == corners.max()
+
+
+def test_height_band_holds_all_terrain_within_the_radius() -> None:
+    """Conservative everywhere, the grid's edges and beyond included (ground_height clamps
+    there): the band holds the surface at every point within the radius of the centre."""
+    from mjx_biped.paths import ground_height
+
+    rng = np.random.default_rng(1)
+    h = rng.normal(size=(120, 60)).astype(np.float32)
+    cell, block, radius = 0.02, 12, 0.5
+    lo, hi = (jnp.asarray(a) for a in sensing.height_blocks(h, block))
+    band = jax.jit(lambda c: sensing.height_band(lo, hi, block, cell, jnp.zeros(2), c, radius))
+    hj = jnp.asarray(h)
+    size = np.array([119 * cell, 59 * cell])
+    for center in [*rng.uniform(-0.3, 1.0, (20, 2)) * size, np.array([-2.0, 5.0]),
+                   size + 0.3, np.array([0.0, 0.0])]:
+        b_lo, b_hi = (float(x) for x in band(jnp.asarray(center, jnp.float32)))
+        pts = center + rng.uniform(-radius, radius, (4000, 2))
+        surface = np.asarray(ground_height(hj, cell, jnp.zeros(2), jnp.asarray(pts)))
+        assert b_lo <= surface.min() and surface.max() <= b_hi, center
+        assert b_hi - b_lo <= float(h.max() - h.min())
+
+
+def test_banded_march_is_exact_on_a_plane_with_two_samples() -> None:
+    """Over a level plane the band is a few millimetres thick, so even 2 samples (its ends)
+    bracket the crossing; rays whose band part lies beyond `far` read far."""
+    heights = jnp.full((200, 200), 0.3, jnp.float32)
+    blocks = sensing.height_blocks(np.asarray(heights), 12)
+    dirs = jnp.asarray(sensing.camera_directions(EnvConfig().depth))
+    origin = jnp.array([2.0, 2.0, 1.3])
+    band = sensing.height_band(jnp.asarray(blocks[0]), jnp.asarray(blocks[1]), 12, 0.02,
+                               jnp.zeros(2), origin[:2], 2.0)
+    assert np.allclose(band, (0.3, 0.3))
+    expected = np.asarray((origin[2] - 0.3) / -dirs[:, 2])
+    in_range = expected < 2.0
+    march = functools.partial(sensing.march_heightfield, heights, 0.02, jnp.zeros(2), origin,
+                              dirs, 0.25, 2.0)
+    banded = np.asarray(march(2, band))
+    assert np.abs(banded[in_range] - expected[in_range]).max() < 1e-4
+    assert np.all(banded[~in_range] == 2.0)  # beyond range: no hit, as before
+    assert np.abs(np.asarray(march(48))[in_range] - expected[in_range]).max() < 1e-3
