@@ -105,9 +105,8 @@ def image_seconds(env: BipedEnv, batch: int, repeats: int) -> tuple[float, float
     return statistics.median(times), compile_s
 
 
-def main(argv: list[str] | None = None) -> int:
-    from throughput import run_meta, write_rows
-
+def build_parser() -> argparse.ArgumentParser:
+    """The command line (the GPU scripts' calls are checked against it in the tests)."""
     from mjx_biped import evaluation
 
     parser = evaluation.argument_parser(prog="depth_march.py", description=__doc__.split("\n")[0])
@@ -126,6 +125,13 @@ def main(argv: list[str] | None = None) -> int:
                              "(depth.march_band; default on), over all of near..far (off), "
                              "or each count both ways")
     parser.add_argument("--json", default=None, help="write the rows here (atomically)")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    from throughput import run_meta, write_rows
+
+    parser = build_parser()
     args = parser.parse_args(argv)
     bands = {"on": [True], "off": [False], "both": [False, True]}[args.band]
     if any(s < 2 for s in args.samples):

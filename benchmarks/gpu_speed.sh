@@ -10,10 +10,10 @@
 #   MJX_BIPED_COMMIT=$(git rev-parse --short HEAD) bash benchmarks/gpu_speed.sh
 #   STAGES="profile physics" TOTAL=300 bash benchmarks/gpu_speed.sh   # a part of it
 #
-# STAGES (in order of worth, default all): train profile bf16 physics env. Each stage gets its
-# own limit, cut to what is left of TOTAL (s, the whole call); a stage with under MIN_STAGE
-# s left is skipped. Every benchmark here writes its JSON after each row, so a stage cut
-# off at its limit still returns the rows it finished. The work folder is packed into
+# STAGES (default all, run in this order): train profile depth bf16 physics env. Each stage
+# gets its own limit, cut to what is left of TOTAL (s, the whole call); a stage with under
+# MIN_STAGE s left is skipped. Every benchmark here writes its JSON after each row, so a
+# stage cut off at its limit still returns the rows it finished. The work folder is packed into
 # $OUT/gpu_speed.tgz after every stage.
 set -u
 : "${OUT:?set OUT to the output folder}"
@@ -22,7 +22,7 @@ RESULT=$OUT
 OUT=${WORK:-/tmp/gpu_speed}
 mkdir -p "$OUT" && rm -f "$OUT/stages.txt"
 TOTAL=${TOTAL:-570}
-STAGES=${STAGES:-train profile bf16 physics env}
+STAGES=${STAGES:-train profile depth bf16 physics env}
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$OUT/gpu.txt" 2>&1
 echo "commit ${MJX_BIPED_COMMIT:-unknown}  date $(date -u +%F)" >> "$OUT/gpu.txt"
 pack() {  # atomically: a half-written archive never replaces the last whole one
@@ -62,14 +62,21 @@ stage profile "${PROFILE_LIMIT:-200}" python benchmarks/profile_step.py --batch 
   --update-setting "ppo.num_updates_per_batch=2" \
   --update-setting "ppo.network_dtype=bfloat16 ppo.cnn.strides=2,2,2 ppo.cnn.pool=none ppo.batch_size=1024 ppo.num_minibatches=8" \
   --json "$OUT/profile_gpu.json"
-# 3. The same training with bfloat16 networks (float32 parameters): its effect on throughput.
+# 3. The depth camera's cost at 8192 envs (issue 5's aim: at most +25% of the env step):
+#    one image with and without the height band at 40 and 48 samples, then the training
+#    wrapper without and with depth.
+stage depth "${DEPTH_LIMIT:-200}" bash -c 'python benchmarks/depth_march.py --terrain stairs \
+  --samples 40 48 --band both --poses 1 --batch 8192 --json "$0/depth_march_gpu.json" \
+  && python benchmarks/throughput.py --batch 8192 --steps 120 --repeats 3 --no-raw \
+  --no-humanoid --json "$0/throughput_depth_gpu.json"' "$OUT"
+# 4. The same training with bfloat16 networks (float32 parameters): its effect on throughput.
 stage bf16 "${BF16_LIMIT:-130}" python benchmarks/train_throughput.py \
   ppo.network_dtype=bfloat16 --batch 8192 --no-compare --json "$OUT/train_throughput_bf16.json"
-# 4. The solver-iteration candidates from the CPU sweep (RESULTS.md), against the reference.
+# 5. The solver-iteration candidates from the CPU sweep (RESULTS.md), against the reference.
 stage physics "${PHYSICS_LIMIT:-240}" python benchmarks/physics_settings.py --setting "" \
   --setting "sim.solver_iterations=2" --setting "sim.solver_iterations=1" \
   --json "$OUT/physics_settings_gpu.json"
-# 5. Environment steps per second (training wrapper) at issue 2's three batch sizes, each
+# 6. Environment steps per second (training wrapper) at issue 2's three batch sizes, each
 #    beside Brax's humanoid: six compiles (about 40 s ours, 14 s the humanoid's).
 stage env "${ENV_LIMIT:-240}" python benchmarks/throughput.py --batch 8192 4096 1024 \
   --steps 120 --repeats 3 --no-raw --no-depth --json "$OUT/throughput_gpu.json"

@@ -16,6 +16,7 @@ import pytest
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "benchmarks"))
+import depth_march  # noqa: E402
 import physics_settings  # noqa: E402
 import profile_step  # noqa: E402
 import throughput  # noqa: E402
@@ -157,6 +158,9 @@ def _check_speed_call(call: list[str]) -> str:
     if script == "throughput.py":
         args = throughput.build_parser().parse_args(argv)
         C.with_overrides(C.EnvConfig(), args.overrides)
+        if args.no_humanoid:  # the depth stage's second half: with and without depth
+            assert args.batch == [8192] and not args.no_depth
+            return "depth"
         assert args.batch == [8192, 4096, 1024] and not args.no_humanoid  # issue 2's rows
         return "env"
     if script == "profile_step.py":
@@ -167,6 +171,9 @@ def _check_speed_call(call: list[str]) -> str:
             assert all(w.startswith("ppo.") for w in words), setting
             training.resolve_config(args.terrain, words, on_cpu=False)
         return "profile"
+    if script == "depth_march.py":
+        assert depth_march.build_parser().parse_args(argv).batch == 8192
+        return "depth"
     assert script == "physics_settings.py", call
     args = physics_settings.build_parser().parse_args(argv)
     for setting in [*args.setting, args.reference]:
@@ -177,14 +184,15 @@ def _check_speed_call(call: list[str]) -> str:
 def test_speed_call(fake_bin: dict[str, str], tmp_path: pathlib.Path) -> None:
     work = tmp_path / "work"
     calls = _run("gpu_speed.sh", fake_bin, [], tmp_path, WORK=str(work))
-    assert [_check_speed_call(c) for c in calls] == ["train", "profile", "bf16", "physics", "env"]
+    assert [_check_speed_call(c) for c in calls] == [
+        "train", "profile", "depth", "depth", "bf16", "physics", "env"]
     train = train_throughput.build_parser().parse_args(calls[0][1:])
     assert train.batch == [8192, 4096] and not train.no_compare  # beside raw env and humanoid
-    assert physics_settings.build_parser().parse_args(calls[3][1:]).setting == [
+    assert physics_settings.build_parser().parse_args(calls[5][1:]).setting == [
         "", "sim.solver_iterations=2", "sim.solver_iterations=1"]
     stages = (work / "stages.txt").read_text().splitlines()
     assert [s.split(" rc=")[0] for s in stages if " rc=" in s] == [
-        "train", "profile", "bf16", "physics", "env"]
+        "train", "profile", "depth", "bf16", "physics", "env"]
     names = _members(pathlib.Path(fake_bin["OUT"]) / "gpu_speed.tgz")
     assert {"work/train.log", "work/physics.log", "work/gpu.txt", "work/stages.txt"} <= set(names)
 
@@ -199,4 +207,4 @@ def test_speed_call_runs_the_stages_asked_for_and_skips_what_time_does_not_allow
     calls = _run("gpu_speed.sh", fake_bin, [], tmp_path, WORK=str(work), TOTAL="50")
     assert calls == []  # under MIN_STAGE (60 s) left: nothing starts
     stages = (work / "stages.txt").read_text()
-    assert all(f"{name} skipped" in stages for name in ("train", "profile", "bf16", "physics", "env"))
+    assert all(f"{name} skipped" in stages for name in ("train", "profile", "depth", "bf16", "physics", "env"))
