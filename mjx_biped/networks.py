@@ -3,8 +3,9 @@
 The observation is a dict. `obs["state"]` (the 51-number robot state) goes through Brax's
 running mean/std normaliser and an MLP. Keys starting with "pixels/" (the depth image, added
 by a later issue) are not normalised: when any is present, each goes through a small CNN
-(Brax's `VisionMLP`, laid out by `ppo.cnn`) whose features are concatenated with the normalised state before the
-MLP. With no pixel keys the networks are exactly Brax's `make_ppo_networks` on "state".
+(Brax's `VisionMLP`, laid out by `ppo.cnn`) whose features are concatenated with the
+normalised state before the MLP. With no pixel keys the networks are exactly Brax's
+`make_ppo_networks` on "state".
 
 `network_factory(ppo_cfg)` gives the `network_factory` argument of `ppo.train`; the same
 factory rebuilds the networks from a checkpoint's observation shapes (`load_policy`).
@@ -77,8 +78,8 @@ def check_cnn(cnn: CNNConfig) -> CNNConfig:
             raise ValueError(f"ppo.cnn.{name} must be a non-empty list of positive integers "
                              f"(one per convolution), got {values!r}")
     if len({len(v) for v in lists.values()}) > 1:
-        raise ValueError("ppo.cnn.channels, ppo.cnn.kernels and ppo.cnn.strides need one entry per "
-                         f"convolution each, got {len(cnn.channels)}, {len(cnn.kernels)} "
+        raise ValueError("ppo.cnn.channels, ppo.cnn.kernels and ppo.cnn.strides need one "
+                         f"entry per convolution each, got {len(cnn.channels)}, {len(cnn.kernels)} "
                          f"and {len(cnn.strides)}")
     if cnn.pool not in CNN_POOLS:
         raise ValueError(f"unknown ppo.cnn.pool {cnn.pool!r}; valid: {', '.join(CNN_POOLS)}")
