@@ -65,7 +65,7 @@ stage profile "${PROFILE_LIMIT:-200}" python benchmarks/profile_step.py --batch 
 # 3. The depth camera's cost at 8192 envs (issue 5's aim: at most +25% of the env step):
 #    one image with and without the height band at 40 and 48 samples, then the training
 #    wrapper without and with depth.
-stage depth "${DEPTH_LIMIT:-200}" bash -c 'python benchmarks/depth_march.py --terrain stairs \
+stage depth "${DEPTH_LIMIT:-240}" bash -c 'python benchmarks/depth_march.py --terrain stairs \
   --samples 40 48 --band both --poses 1 --batch 8192 --json "$0/depth_march_gpu.json" \
   && python benchmarks/throughput.py --batch 8192 --steps 120 --repeats 3 --no-raw \
   --no-humanoid --json "$0/throughput_depth_gpu.json"' "$OUT"
