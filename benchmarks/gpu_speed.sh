@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
 # Issue 8's GPU speed measurements in one device call of at most 10 minutes: end-to-end
 # training throughput with depth at 4096 and 8192 envs beside the raw env and Brax's
-# humanoid, the step profile at 8192 (PPO update included), bfloat16 networks, and the
-# solver-iteration candidates of the physics sweep; and issue 2's environment throughput rows
-# beside Brax's humanoid. Run from the repo root on the GPU
-# machine, after the preamble of ../shared/device/README.md, with OUT set (the device tool's
-# output folder) and MJX_BIPED_COMMIT set to the commit being measured:
+# humanoid, the step profile at 8192 (PPO update and its levers included), the depth
+# camera's cost (issue 5), bfloat16 networks, the solver-iteration candidates of the
+# physics sweep, and issue 2's environment throughput rows beside Brax's humanoid. Run from
+# the repo root on the GPU machine, after the preamble of ../shared/device/README.md, with
+# OUT set (the device tool's output folder) and MJX_BIPED_COMMIT set to the commit being
+# measured:
 #
 #   MJX_BIPED_COMMIT=$(git rev-parse --short HEAD) bash benchmarks/gpu_speed.sh
 #   STAGES="profile physics" TOTAL=300 bash benchmarks/gpu_speed.sh   # a part of it
@@ -13,8 +14,8 @@
 # STAGES (default all, run in this order): train profile depth bf16 physics env. Each stage
 # gets its own limit, cut to what is left of TOTAL (s, the whole call); a stage with under
 # MIN_STAGE s left is skipped. Every benchmark here writes its JSON after each row, so a
-# stage cut off at its limit still returns the rows it finished. The work folder is packed into
-# $OUT/gpu_speed.tgz after every stage.
+# stage cut off at its limit still returns the rows it finished. The work folder is packed
+# into $OUT/gpu_speed.tgz after every stage.
 set -u
 : "${OUT:?set OUT to the output folder}"
 START=$(date +%s)
@@ -55,13 +56,13 @@ stage train "${TRAIN_LIMIT:-420}" python benchmarks/train_throughput.py --batch 
 #    the PPO update's levers (it was 68% of a training step at c57d73a): bfloat16, a cheaper
 #    CNN that keeps where things are (stride 2 throughout, flattened), 4x larger minibatches
 #    (the same data per round), half the updates per batch, and all of them together.
+BF16="ppo.network_dtype=bfloat16"
+CNN="ppo.cnn.strides=2,2,2 ppo.cnn.pool=none"
+BIG="ppo.batch_size=1024 ppo.num_minibatches=8"
 stage profile "${PROFILE_LIMIT:-200}" python benchmarks/profile_step.py --batch 8192 \
-  --update-setting "" --update-setting "ppo.network_dtype=bfloat16" \
-  --update-setting "ppo.cnn.strides=2,2,2 ppo.cnn.pool=none" \
-  --update-setting "ppo.batch_size=1024 ppo.num_minibatches=8" \
-  --update-setting "ppo.num_updates_per_batch=2" \
-  --update-setting "ppo.network_dtype=bfloat16 ppo.cnn.strides=2,2,2 ppo.cnn.pool=none ppo.batch_size=1024 ppo.num_minibatches=8" \
-  --json "$OUT/profile_gpu.json"
+  --update-setting "" --update-setting "$BF16" --update-setting "$CNN" \
+  --update-setting "$BIG" --update-setting "ppo.num_updates_per_batch=2" \
+  --update-setting "$BF16 $CNN $BIG" --json "$OUT/profile_gpu.json"
 # 3. The depth camera's cost at 8192 envs (issue 5's aim: at most +25% of the env step):
 #    one image with and without the height band at 40 and 48 samples, then the training
 #    wrapper without and with depth.
