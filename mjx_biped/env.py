@@ -133,10 +133,13 @@ class BipedEnv(Env):
         self._min_swing_steps = max(1, int(round(0.4 * cfg.gait.step_time * cfg.sim.control_hz)))
         self._camera_dirs = jnp.asarray(sensing.camera_directions(cfg.depth))
         # Lowest and highest surface per block of cells: each image marches its rays only
-        # through the height band of the terrain in range (DepthConfig.march_band).
-        block = max(1, int(round(sensing.BAND_BLOCK_M / grid.cell)))
-        block_lo, block_hi = sensing.height_blocks(grid.heights, block)
-        self._height_blocks = (jnp.asarray(block_lo), jnp.asarray(block_hi), block)
+        # through the height band of the terrain in range (DepthConfig.march_band). Not
+        # built when no image uses it (about a second on the full grid).
+        self._height_blocks = None
+        if cfg.depth.enabled and cfg.depth.march_band:
+            block = max(1, int(round(sensing.BAND_BLOCK_M / grid.cell)))
+            block_lo, block_hi = sensing.height_blocks(grid.heights, block)
+            self._height_blocks = (jnp.asarray(block_lo), jnp.asarray(block_hi), block)
         self.depth_every = int(round(cfg.sim.control_hz / cfg.depth.rate_hz))
 
     # ---- Brax Env interface -----------------------------------------------------------

@@ -165,21 +165,23 @@ def height_blocks(heights: np.ndarray, block: int) -> tuple[np.ndarray, np.ndarr
 
     Cell (i, j) spans the corners (i..i+1, j..j+1), and the surface over it (two planar
     triangles) lies between their lowest and highest height; block (bi, bj) holds cells
-    bi*block .. (bi+1)*block - 1 along x (likewise y), the last block padded with edge
-    cells. Computed once per terrain grid, on the host.
+    bi*block .. (bi+1)*block - 1 along x (likewise y), the last block holding what is left.
+    Computed once per terrain grid, on the host.
     """
     h = np.asarray(heights, np.float32)
-    corners = np.stack([h[:-1, :-1], h[1:, :-1], h[:-1, 1:], h[1:, 1:]])
-    cell_lo, cell_hi = corners.min(0), corners.max(0)  # (nx - 1, ny - 1)
-    cx, cy = cell_lo.shape
-    bx, by = -(-cx // block), -(-cy // block)
-    pad = ((0, bx * block - cx), (0, by * block - cy))
+    # Pairwise along x, then along y: two grid-sized temporaries (the grid is ~10^7 cells),
+    # and reduceat takes the ragged last block without padding a copy.
+    lo_x, hi_x = np.minimum(h[:-1], h[1:]), np.maximum(h[:-1], h[1:])
+    cell_lo = np.minimum(lo_x[:, :-1], lo_x[:, 1:])  # (nx - 1, ny - 1)
+    cell_hi = np.maximum(hi_x[:, :-1], hi_x[:, 1:])
+    del lo_x, hi_x
+    starts_x = np.arange(0, cell_lo.shape[0], block)
+    starts_y = np.arange(0, cell_lo.shape[1], block)
 
-    def reduce(a: np.ndarray, fn) -> np.ndarray:
-        a = np.pad(a, pad, mode="edge").reshape(bx, block, by, block)
-        return fn(fn(a, axis=3), axis=1)
+    def reduce(a: np.ndarray, fn: np.ufunc) -> np.ndarray:
+        return fn.reduceat(fn.reduceat(a, starts_x, axis=0), starts_y, axis=1)
 
-    return reduce(cell_lo, np.min), reduce(cell_hi, np.max)
+    return reduce(cell_lo, np.minimum), reduce(cell_hi, np.maximum)
 
 
 def height_band(block_lo: jax.Array, block_hi: jax.Array, block: int, cell: float,
