@@ -187,6 +187,43 @@ def _write_json(path: pathlib.Path, data: dict) -> None:
 # Train and evaluate.
 
 
+# Per-call settings a resumed run may take anew; every other difference is a different run.
+_PER_CALL = ("time_budget_s", "stop_at_pct", "ppo.num_timesteps", "devices")
+
+
+def _flat(tree: dict, prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for key, value in tree.items():
+        if isinstance(value, dict):
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def config_conflicts(layout: Layout, kind: str, preset: str, seed: int, overrides: list[str],
+                     num_envs: int | None) -> list[str]:
+    """The settings (dotted keys) in which an existing run differs from what this call asks.
+
+    An existing run is resumed with its saved config, so overrides for it would be ignored
+    without a word; the caller refuses instead. Empty when the run does not exist or agrees.
+    """
+    from mjx_biped import config as config_lib, training
+
+    run_dir = layout.run(kind, preset, seed)
+    config_file = training.RunDir(run_dir).config
+    if not config_file.exists() or not (overrides or num_envs is not None):
+        return []
+    saved = _flat(config_lib.to_dict(training.load_config(config_file)))
+    asked = _flat(config_lib.to_dict(training.resolve_config(kind, overrides, num_envs, None,
+                                                             seed, preset)))
+    # Only the keys this call names: the rest (the CPU profile, say) may differ by machine.
+    named = {w.split("=", 1)[0].strip() for w in overrides}
+    named |= {"ppo.num_envs"} if num_envs is not None else set()
+    return sorted(k for k in named & asked.keys()
+                  if k not in _PER_CALL and asked[k] != saved.get(k))
+
+
 def train_run(layout: Layout, kind: str, preset: str, seed: int, overrides: list[str],
               timesteps: int | None, num_envs: int | None, time_budget: float | None,
               say: Callable[[str], None]) -> pathlib.Path:
@@ -563,6 +600,16 @@ def main(argv: list[str] | None = None) -> int:
                                         args.timesteps, args.seeds[0], preset)
         except training.UsageError as e:
             parser.error(str(e))
+        for kind in args.terrain:  # an existing run would ignore the overrides: refuse
+            for seed in args.seeds:
+                for preset in presets_of(rows):
+                    differ = config_conflicts(layout, kind, preset, seed, overrides,
+                                              args.num_envs)
+                    if differ:
+                        shown = ", ".join(differ[:4]) + (" ..." if len(differ) > 4 else "")
+                        parser.error(f"{layout.run(kind, preset, seed)} exists with other "
+                                     f"settings ({shown}); it would resume as saved. Move it "
+                                     "away, or use another --results or --seeds")
     command = "python -m mjx_biped.experiments " + " ".join(argv)
 
     def say(line: str) -> None:

@@ -97,3 +97,30 @@ def test_report_only_with_no_records(tmp_path: pathlib.Path) -> None:
     assert experiments.main(["report", "--results", str(tmp_path)]) == 0
     text = (tmp_path / "PAPER.md").read_text()
     assert text.count("| Stages 1, 2 and 3 |") == 2 and "(57.6)" in text
+
+
+def test_an_existing_run_with_other_settings_is_refused(tmp_path: pathlib.Path, capsys) -> None:
+    # An existing run resumes with its saved config: overrides for it would be ignored
+    # silently, so the command refuses them (exit 2) and trains nothing.
+    from mjx_biped import training
+
+    layout = experiments.Layout(tmp_path / "r")
+    run = layout.run("flat", "full", 0)
+    run.mkdir(parents=True)
+    cfg = training.resolve_config("flat", ["env.depth.enabled=false"], 64, None, 0, "full")
+    training.save_config(cfg, training.RunDir(run).config)
+    assert experiments.config_conflicts(layout, "flat", "full", 0, [], None) == []
+    assert experiments.config_conflicts(layout, "flat", "full", 0,
+                                        ["env.depth.enabled=false"], 64) == []
+    assert experiments.config_conflicts(layout, "flat", "full", 0, ["ppo.cnn.pool=none"],
+                                        128) == ["ppo.cnn.pool", "ppo.num_envs"]
+    # per-call settings may change on a resume
+    assert experiments.config_conflicts(layout, "flat", "full", 0, ["time_budget_s=5"],
+                                        None) == []
+    with pytest.raises(SystemExit) as info:
+        experiments.main(["main", "--terrain", "flat", "--results", str(tmp_path / "r"),
+                          "ppo.num_envs=128"])
+    assert info.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "exists with other settings (ppo.num_envs)" in err[0], err
+    assert sorted(p.name for p in run.iterdir()) == ["config.json"]
