@@ -9,6 +9,8 @@ mean time of `--inner` back-to-back calls):
   solver         mjx.solve alone (the Newton solver on those rows)
   depth image    one 48x48 depth image (ray march + mjx.ray on the robot's geoms), divided
                  by the image period (6 control steps at 20 Hz) for its per-step cost
+  depth: terrain march, depth: robot rays
+                 its two halves alone (the rays' origins and directions included in each)
   policy         the policy network's forward pass (state MLP + depth CNN) per step
   PPO update     one minibatch gradient step (Brax's PPO loss, its gradient, clip + Adam)
                  on a minibatch of ppo.batch_size x ppo.unroll_length transitions with
@@ -38,6 +40,7 @@ import os
 import statistics
 import sys
 import time
+from types import SimpleNamespace
 from typing import Any, Callable
 
 import functools
@@ -179,6 +182,25 @@ def profile(kind: str, batch: int, inner: int, repeats: int, warm_steps: int,
     def depth(d):
         return jax.vmap(env.render)(d)
 
+    from mjx_biped import sensing
+
+    def rays(d):  # env.depth_rays reads only the state's physics data
+        return env.depth_rays(SimpleNamespace(pipeline_state=d))
+
+    def depth_terrain(d):
+        def one(x):
+            origin, dirs = rays(x)
+            return sensing.terrain_ray_distances(env.cfg.depth, env.tables.heights,
+                                                 env.tables.cell, env.tables.origin, origin,
+                                                 dirs, env.height_blocks)
+        return jax.vmap(one)(d)
+
+    def depth_robot(d):
+        def one(x):
+            origin, dirs = rays(x)
+            return sensing.robot_ray_distances(m, x, origin, dirs)
+        return jax.vmap(one)(d)
+
     parts = [
         ("env step", lambda s: wrapped.step(s, zero), state, 1.0),
         ("physics", physics, data, 1.0),
@@ -186,6 +208,8 @@ def profile(kind: str, batch: int, inner: int, repeats: int, warm_steps: int,
         ("constraint", constraint, data, float(substeps)),
         ("solver", solver, data, float(substeps)),
         ("depth image", depth, data, 1.0 / image_period),
+        ("depth: terrain march", depth_terrain, data, 1.0 / image_period),
+        ("depth: robot rays", depth_robot, data, 1.0 / image_period),
     ]
     for setting in update_settings:
         tcfg = C.with_overrides(TrainConfig(), update_overrides(setting))

@@ -290,6 +290,12 @@ class BipedEnv(Env):
         obs = {**state.obs, OBS_DEPTH: image} if self.cfg.depth.enabled else state.obs
         return state.replace(obs=obs, info={**state.info, "env": info})
 
+    @property
+    def height_blocks(self) -> tuple[jax.Array, jax.Array, int] | None:
+        """The terrain's per-block (lowest, highest) heights and cells per block that the
+        banded depth march reads (None unless depth and `depth.march_band` are on)."""
+        return self._height_blocks
+
     def depth_rays(self, state: State) -> tuple[jax.Array, jax.Array]:
         """World-frame origin (3,) and unit directions (H*W, 3) of the rays the camera casts
         for one env's state, for checking the image with another ray caster."""

@@ -264,6 +264,21 @@ def march_heightfield(heights: jax.Array, cell: float, grid_origin: jax.Array,
     return jnp.where(inside, t_start, jnp.where(hit, t_hit, far))
 
 
+def terrain_ray_distances(cfg: DepthConfig, heights: jax.Array, cell: float,
+                          grid_origin: jax.Array, origin: jax.Array, dirs: jax.Array,
+                          blocks: tuple[jax.Array, jax.Array, int] | None = None
+                          ) -> jax.Array:
+    """Distance along each ray to the heightfield (`cfg.far` where none within range): the
+    march, banded when `blocks` are given and `cfg.march_band` is on (see depth_image)."""
+    band = None
+    if blocks is not None and cfg.march_band:
+        # Any point of a ray within `far` of the camera is within `far` of it horizontally.
+        band = height_band(blocks[0], blocks[1], blocks[2], cell, grid_origin, origin[:2],
+                           cfg.far)
+    return march_heightfield(heights, cell, grid_origin, origin, dirs, cfg.near, cfg.far,
+                             cfg.march_samples, band)
+
+
 def robot_ray_distances(model: mjx.Model, data: mjx.Data, origin: jax.Array, dirs: jax.Array
                         ) -> jax.Array:
     """Distance along each ray to the robot's own geoms (inf where none is hit).
@@ -285,13 +300,7 @@ def depth_image(cfg: DepthConfig, model: mjx.Model, data: mjx.Data, directions: 
     """
     pos, _, rpy = base_pose(data, robot)
     origin, dirs = depth_rays(cfg, directions, pos, rpy[2])
-    band = None
-    if blocks is not None and cfg.march_band:
-        # Any point of a ray within `far` of the camera is within `far` of it horizontally.
-        band = height_band(blocks[0], blocks[1], blocks[2], cell, grid_origin, origin[:2],
-                           cfg.far)
-    t_terrain = march_heightfield(heights, cell, grid_origin, origin, dirs, cfg.near, cfg.far,
-                                  cfg.march_samples, band)
+    t_terrain = terrain_ray_distances(cfg, heights, cell, grid_origin, origin, dirs, blocks)
     t = jnp.minimum(t_terrain, robot_ray_distances(model, data, origin, dirs))
     value = (jnp.clip(t, cfg.near, cfg.far) - cfg.near) / (cfg.far - cfg.near)
     return value.reshape(cfg.height, cfg.width, 1)

@@ -179,3 +179,22 @@ def test_banded_march_is_exact_on_a_plane_with_two_samples() -> None:
     assert np.abs(banded[in_range] - expected[in_range]).max() < 1e-4
     assert np.all(banded[~in_range] == 2.0)  # beyond range: no hit, as before
     assert np.abs(np.asarray(march(48))[in_range] - expected[in_range]).max() < 1e-3
+
+
+def test_image_is_the_nearer_of_its_two_halves(envs):
+    """render = the nearer of the terrain march and the robot's rays, clipped and scaled
+    (the split benchmarks/profile_step.py times part by part)."""
+    env = envs["stairs"]
+    cfg = env.cfg.depth
+    state = env.reset(jax.random.PRNGKey(3))
+    data = state.pipeline_state
+    origin, dirs = env.depth_rays(state)
+    assert env.height_blocks is not None  # depth and the band are on by default
+    terrain_t = sensing.terrain_ray_distances(cfg, env.tables.heights, env.tables.cell,
+                                              env.tables.origin, origin, dirs,
+                                              env.height_blocks)
+    robot_t = sensing.robot_ray_distances(env.mjx_model, data, origin, dirs)
+    t = np.clip(np.minimum(np.asarray(terrain_t), np.asarray(robot_t)), cfg.near, cfg.far)
+    image = np.asarray(jax.jit(env.render)(data)).ravel()
+    assert np.isfinite(np.asarray(robot_t)).sum() > 0  # the feet are in view
+    np.testing.assert_allclose(image, (t - cfg.near) / (cfg.far - cfg.near), atol=1e-5)
