@@ -214,7 +214,10 @@ def config_conflicts(layout: Layout, kind: str, preset: str, seed: int, override
     config_file = training.RunDir(run_dir).config
     if not config_file.exists() or not (overrides or num_envs is not None):
         return []
-    saved = _flat(config_lib.to_dict(training.load_config(config_file)))
+    try:
+        saved = _flat(config_lib.to_dict(training.load_config(config_file)))
+    except training.CheckpointError as e:  # an unreadable run cannot be resumed either
+        raise training.UsageError(f"cannot resume: {e}") from None
     asked = _flat(config_lib.to_dict(training.resolve_config(kind, overrides, num_envs, None,
                                                              seed, preset)))
     # Only the keys this call names: the rest (the CPU profile, say) may differ by machine.
@@ -603,8 +606,11 @@ def main(argv: list[str] | None = None) -> int:
         for kind in args.terrain:  # an existing run would ignore the overrides: refuse
             for seed in args.seeds:
                 for preset in presets_of(rows):
-                    differ = config_conflicts(layout, kind, preset, seed, overrides,
-                                              args.num_envs)
+                    try:
+                        differ = config_conflicts(layout, kind, preset, seed, overrides,
+                                                  args.num_envs)
+                    except training.UsageError as e:
+                        parser.error(str(e))
                     if differ:
                         shown = ", ".join(differ[:4]) + (" ..." if len(differ) > 4 else "")
                         parser.error(f"{layout.run(kind, preset, seed)} exists with other "

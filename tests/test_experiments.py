@@ -124,3 +124,10 @@ def test_an_existing_run_with_other_settings_is_refused(tmp_path: pathlib.Path, 
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "exists with other settings (ppo.num_envs)" in err[0], err
     assert sorted(p.name for p in run.iterdir()) == ["config.json"]
+    # an unreadable config.json: the same one-line refusal, no traceback
+    training.RunDir(run).config.write_text("{not json")
+    with pytest.raises(SystemExit) as info:
+        experiments.main(["main", "--terrain", "flat", "--results", str(tmp_path / "r"),
+                          "ppo.num_envs=128"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert info.value.code == 2 and len(err) == 1 and "cannot resume" in err[0], err
