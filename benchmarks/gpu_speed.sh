@@ -11,7 +11,8 @@
 #   MJX_BIPED_COMMIT=$(git rev-parse --short HEAD) bash benchmarks/gpu_speed.sh
 #   STAGES="profile physics" TOTAL=300 bash benchmarks/gpu_speed.sh   # a part of it
 #
-# STAGES (default all, run in this order): train profile depth bf16 physics env. Each stage
+# STAGES (default all, run in this order): train profile depth bf16 physics env. ENV_BATCHES
+# (default "8192 4096 1024") sets the env stage's batch sizes. Each stage
 # gets its own limit, cut to what is left of TOTAL (s, the whole call); a stage with under
 # MIN_STAGE s left is skipped. Every benchmark here writes its JSON after each row, so a
 # stage cut off at its limit still returns the rows it finished. The work folder is packed
@@ -79,7 +80,8 @@ stage physics "${PHYSICS_LIMIT:-240}" python benchmarks/physics_settings.py --se
   --json "$OUT/physics_settings_gpu.json"
 # 6. Environment steps per second (training wrapper) at issue 2's three batch sizes, each
 #    beside Brax's humanoid: six compiles (about 40 s ours, 14 s the humanoid's).
-stage env "${ENV_LIMIT:-240}" python benchmarks/throughput.py --batch 8192 4096 1024 \
+#    ENV_BATCHES picks some of them (e.g. "1024", the row an earlier call did not reach).
+stage env "${ENV_LIMIT:-240}" python benchmarks/throughput.py --batch ${ENV_BATCHES:-8192 4096 1024} \
   --steps 120 --repeats 3 --no-raw --no-depth --json "$OUT/throughput_gpu.json"
 cat "$OUT/stages.txt"
 tail -n 15 "$OUT"/*.log

@@ -161,7 +161,7 @@ def _check_speed_call(call: list[str]) -> str:
         if args.no_humanoid:  # the depth stage's second half: with and without depth
             assert args.batch == [8192] and not args.no_depth
             return "depth"
-        assert args.batch == [8192, 4096, 1024] and not args.no_humanoid  # issue 2's rows
+        assert args.batch in ([8192, 4096, 1024], [1024]) and not args.no_humanoid  # issue 2's
         return "env"
     if script == "profile_step.py":
         args = profile_step.build_parser().parse_args(argv)
@@ -208,3 +208,10 @@ def test_speed_call_runs_the_stages_asked_for_and_skips_what_time_does_not_allow
     assert calls == []  # under MIN_STAGE (60 s) left: nothing starts
     stages = (work / "stages.txt").read_text()
     assert all(f"{name} skipped" in stages for name in ("train", "profile", "depth", "bf16", "physics", "env"))
+
+
+def test_speed_call_env_batches(fake_bin: dict[str, str], tmp_path: pathlib.Path) -> None:
+    calls = _run("gpu_speed.sh", fake_bin, [], tmp_path, WORK=str(tmp_path / "work"),
+                 STAGES="env", ENV_BATCHES="1024")
+    assert [_check_speed_call(c) for c in calls] == ["env"]
+    assert throughput.build_parser().parse_args(calls[0][1:]).batch == [1024]
