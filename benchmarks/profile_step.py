@@ -30,6 +30,7 @@ train_throughput.py measures the whole training loop.
     python benchmarks/profile_step.py --batch 64              # CPU
     python benchmarks/profile_step.py --batch 8192 --json out.json   # GPU
     python benchmarks/profile_step.py --update-setting "" --update-setting "ppo.cnn.pool=none"
+    python benchmarks/profile_step.py --batch 8192 depth.march_samples=32   # an env setting
 """
 
 from __future__ import annotations
@@ -143,15 +144,16 @@ def setting_label(setting: str) -> str:
 
 def profile(kind: str, batch: int, inner: int, repeats: int, warm_steps: int,
             update_inner: int = 2,
-            update_settings: tuple[str, ...] | list[str] = DEFAULT_UPDATE_SETTINGS
-            ) -> list[dict]:
+            update_settings: tuple[str, ...] | list[str] = DEFAULT_UPDATE_SETTINGS,
+            env_overrides: tuple[str, ...] | list[str] = ()) -> list[dict]:
     from mjx_biped import config as C
     from mjx_biped import make_env, wrappers
 
-    env = make_env(kind, C.EnvConfig())
+    env_cfg = C.with_overrides(C.EnvConfig(), list(env_overrides))
+    env = make_env(kind, env_cfg)
     m = env.mjx_model
     wrapped = wrappers.wrap_for_training(
-        make_env(kind, C.with_overrides(C.EnvConfig(), ["depth.enabled=false"])))
+        make_env(kind, C.with_overrides(env_cfg, ["depth.enabled=false"])))
     state = jax.jit(wrapped.reset)(jax.random.split(jax.random.PRNGKey(0), batch))
     zero = jnp.zeros((batch, env.action_size))
     # Walk a little (guide on, zero policy) so contacts and constraints are the usual ones.
@@ -255,6 +257,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "update row; repeatable; \"\" is the defaults (default: \"\" and "
                         "\"ppo.network_dtype=bfloat16\")")
     p.add_argument("--json", help="write the rows as JSON here")
+    p.add_argument("overrides", nargs="*", metavar="KEY=VALUE",
+                   help="EnvConfig overrides for the env and its depth image, e.g. "
+                        "depth.march_samples=32 sim.solver_iterations=2")
     return p
 
 
@@ -274,12 +279,18 @@ def main(argv: list[str] | None = None) -> int:
             training.resolve_config(args.terrain, update_overrides(setting), on_cpu=False)
         except training.UsageError as e:
             parser.error(f"--update-setting {setting!r}: {e}")
+    from mjx_biped import config as C
+
+    try:
+        C.with_overrides(C.EnvConfig(), args.overrides)
+    except ValueError as e:
+        parser.error(str(e))
     meta = throughput.run_meta()
     print(json.dumps(meta), flush=True)
     rows = []
     for batch in args.batch:
         group = profile(args.terrain, batch, args.inner, args.repeats, args.warm_steps,
-                        args.update_inner, settings)
+                        args.update_inner, settings, args.overrides)
         for r in group:
             print(f"{r['part']:>21} batch {batch:>6}: {r['ms_per_control_step']:9.3f} ms per "
                   f"control step ({100 * r['share_of_env_step']:5.1f}% of the env step; "

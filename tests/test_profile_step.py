@@ -23,6 +23,8 @@ from mjx_biped import config as C  # noqa: E402
     (["--update-setting", "env.depth.march_samples=24"], ["only ppo.* keys", "env.depth"]),
     (["--update-setting", "ppo.nope=1"], ["unknown config key"]),
     (["--batch", "0"], ["--batch", "positive integer"]),
+    (["depth.nope=3"], ["unknown config key", "depth.nope"]),
+    (["depth.march_samples=many"], ["depth.march_samples", "int"]),
 ])
 def test_bad_input_is_one_line_exit_2(args: list[str], words: list[str],
                                       tmp_path: pathlib.Path) -> None:
