@@ -191,14 +191,11 @@ def _write_json(path: pathlib.Path, data: dict) -> None:
 _PER_CALL = ("time_budget_s", "stop_at_pct", "ppo.num_timesteps", "devices")
 
 
-def _flat(tree: dict, prefix: str = "") -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for key, value in tree.items():
-        if isinstance(value, dict):
-            out.update(_flat(value, f"{prefix}{key}."))
-        else:
-            out[f"{prefix}{key}"] = value
-    return out
+def _setting(cfg: Any, key: str) -> Any:
+    """The value of a dotted key (e.g. ppo.cnn.pool) in a config tree."""
+    for part in key.split("."):
+        cfg = getattr(cfg, part)
+    return cfg
 
 
 def config_conflicts(layout: Layout, kind: str, preset: str, seed: int, overrides: list[str],
@@ -208,23 +205,23 @@ def config_conflicts(layout: Layout, kind: str, preset: str, seed: int, override
     An existing run is resumed with its saved config, so overrides for it would be ignored
     without a word; the caller refuses instead. Empty when the run does not exist or agrees.
     """
-    from mjx_biped import config as config_lib, training
+    from mjx_biped import training
 
     run_dir = layout.run(kind, preset, seed)
     config_file = training.RunDir(run_dir).config
     if not config_file.exists() or not (overrides or num_envs is not None):
         return []
     try:
-        saved = _flat(config_lib.to_dict(training.load_config(config_file)))
+        saved = training.load_config(config_file)
     except training.CheckpointError as e:  # an unreadable run cannot be resumed either
         raise training.UsageError(f"cannot resume: {e}") from None
-    asked = _flat(config_lib.to_dict(training.resolve_config(kind, overrides, num_envs, None,
-                                                             seed, preset)))
-    # Only the keys this call names: the rest (the CPU profile, say) may differ by machine.
+    asked = training.resolve_config(kind, overrides, num_envs, None, seed, preset)
+    # Only the keys this call names (resolve_config has checked them): the rest (the CPU
+    # profile, say) may differ by machine.
     named = {w.split("=", 1)[0].strip() for w in overrides}
     named |= {"ppo.num_envs"} if num_envs is not None else set()
-    return sorted(k for k in named & asked.keys()
-                  if k not in _PER_CALL and asked[k] != saved.get(k))
+    return sorted(k for k in named
+                  if k not in _PER_CALL and _setting(asked, k) != _setting(saved, k))
 
 
 def train_run(layout: Layout, kind: str, preset: str, seed: int, overrides: list[str],
