@@ -5,9 +5,10 @@ The guide, held fully on, carries the robot along the first tile's path under a 
 `--skip` s until the path's walk time at the goal speed (or the episode's end) the camera's
 rays are cast from the base pose, and for each moment it reports:
 
-  feet    whether each foot (every geom of the `right_foot` / `left_foot` bodies: the sole
-          box and its four sole spheres) is the nearest hit of at least one ray within the
-          far range, i.e. shows in the image
+  feet    whether each foot (every geom of the `right_foot` / `left_foot` bodies the camera
+          sees: the foot box; the sole spheres are collision-only, outside
+          depth.robot_groups) is the nearest hit of at least one ray within the far range,
+          i.e. shows in the image
   reach   the farthest terrain hit along the heading, in m ahead of the base origin, among
           rays whose nearest hit is the terrain within the far range
 
@@ -127,12 +128,14 @@ def _march(env: BipedEnv, near: float, far: float, samples: int) -> Any:
 
 
 def _cast(model: mujoco.MjModel, data: mujoco.MjData, origin: np.ndarray, dirs: np.ndarray,
-          static: bool) -> tuple[np.ndarray, np.ndarray]:
-    """Nearest geom id (-1: none) and distance (inf: none) of each ray, plain MuJoCo."""
+          static: bool, groups: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest geom id (-1: none) and distance (inf: none) of each ray, plain MuJoCo, seeing
+    the robot's geoms in `groups` (the camera's depth.robot_groups) and the terrain."""
     n = len(dirs)
     geom, dist = np.zeros(n, np.int32), np.zeros(n)
     mujoco.mj_multiRay(model, data, origin, np.ascontiguousarray(dirs, np.float64).ravel(),
-                       None, int(static), -1, geom, dist, None, n, 1e6)
+                       sensing.mj_ray_geomgroup(model, groups), int(static), -1, geom, dist,
+                       None, n, 1e6)
     return geom, np.where(geom < 0, np.inf, dist)
 
 
@@ -145,9 +148,9 @@ def moment_hits(env: BipedEnv, moment: Moment, cfg: DepthConfig, reference: bool
                                       jnp.float32(moment.yaw))
     origin, dirs = np.asarray(origin, np.float64), np.asarray(dirs, np.float64)
     if reference:
-        geom, dist = _cast(moment.model, moment.data, origin, dirs, static=True)
+        geom, dist = _cast(moment.model, moment.data, origin, dirs, True, cfg.robot_groups)
     else:
-        geom, dist = _cast(moment.model, moment.data, origin, dirs, static=False)
+        geom, dist = _cast(moment.model, moment.data, origin, dirs, False, cfg.robot_groups)
         t = np.asarray(_march(env, cfg.near, cfg.far, cfg.march_samples)(
             jnp.asarray(origin, jnp.float32), jnp.asarray(dirs, jnp.float32)), np.float64)
         t = np.where(t < cfg.far, t, np.inf)

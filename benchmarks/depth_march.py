@@ -32,7 +32,7 @@ from mujoco import mjx
 HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))  # throughput.run_meta / write_rows
 
-from mjx_biped import terrain  # noqa: E402
+from mjx_biped import sensing, terrain  # noqa: E402
 from mjx_biped.config import EnvConfig  # noqa: E402
 from mjx_biped.env import BipedEnv, make_env  # noqa: E402
 
@@ -63,9 +63,10 @@ def mj_ray_depth(env: BipedEnv, state: Any) -> np.ndarray:
     model, data = env.to_mujoco(state)
     origin, dirs = (np.asarray(a, np.float64) for a in env.depth_rays(state))
     gid = np.zeros(1, np.int32)
+    groups = sensing.mj_ray_geomgroup(model, env.cfg.depth.robot_groups)
     out = np.empty(len(dirs))
     for i, d in enumerate(dirs):
-        dist = mujoco.mj_ray(model, data, origin, d, None, 1, -1, gid)
+        dist = mujoco.mj_ray(model, data, origin, d, groups, 1, -1, gid)
         out[i] = dist if dist >= 0 else np.inf
     cfg = env.cfg.depth
     return np.clip(out, cfg.near, cfg.far)

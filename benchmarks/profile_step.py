@@ -200,7 +200,7 @@ def profile(kind: str, batch: int, inner: int, repeats: int, warm_steps: int,
     def depth_robot(d):
         def one(x):
             origin, dirs = rays(x)
-            return sensing.robot_ray_distances(m, x, origin, dirs)
+            return sensing.robot_ray_distances(m, x, origin, dirs, env.cfg.depth.robot_groups)
         return jax.vmap(one)(d)
 
     parts = [

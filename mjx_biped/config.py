@@ -174,6 +174,11 @@ class DepthConfig:
     # samples closer together (sensing.march_heightfield).
     march_band: bool = True
     respawn_budget: int = 64  # images rendered per step for envs that respawn (wrapper)
+    # The geom groups the camera sees of the robot, as a camera would: MuJoCo's renderer
+    # shows groups 0-2 by default, and the model keeps its collision-only sole spheres in
+    # group 3 (they stick out 5-10 mm past the visible foot boxes). Leaving them out also
+    # cuts the robot's ray pass from 19 geoms to 11. () = the robot is not in the image.
+    robot_groups: tuple[int, ...] = (0, 1, 2)
 
     @property
     def pixels(self) -> int:

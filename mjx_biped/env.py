@@ -428,6 +428,7 @@ def make_env(terrain_kind: str = "flat", config: EnvConfig | None = None, **terr
     tcfg = dataclasses.replace(cfg.terrain, kind=terrain_kind, **terrain_overrides)
     cfg = dataclasses.replace(cfg, terrain=tcfg)
     curriculum.validate(cfg)
+    sensing.check_depth(cfg.depth)
     grid = terrain.build_grid(tcfg.kind, tcfg.n_levels, tcfg.n_variants, tcfg.seed,
                               layout=tcfg.layout, levels=tcfg.levels or None)
     return BipedEnv(cfg, grid)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 from mujoco import mjx
 
@@ -279,13 +280,60 @@ def terrain_ray_distances(cfg: DepthConfig, heights: jax.Array, cell: float,
                              cfg.march_samples, band)
 
 
-def robot_ray_distances(model: mjx.Model, data: mjx.Data, origin: jax.Array, dirs: jax.Array
-                        ) -> jax.Array:
-    """Distance along each ray to the robot's own geoms (inf where none is hit).
+def geomgroup_mask(groups: tuple[int, ...]) -> tuple[int, ...]:
+    """`groups` as the include-mask over MuJoCo's geom groups that mj_ray and mjx.ray take."""
+    return tuple(int(g in groups) for g in range(mujoco.mjNGROUP))
+
+
+def mj_ray_geomgroup(mj_model: mujoco.MjModel, groups: tuple[int, ...]) -> np.ndarray:
+    """The geomgroup mask with which plain MuJoCo's mj_ray / mj_multiRay see what the camera
+    sees: the robot's `groups` plus the groups of the world's own geoms (the terrain).
+
+    Raises ValueError if a robot geom outside `groups` shares a group with a world geom,
+    where no mask can tell the two apart.
+    """
+    world = mj_model.geom_bodyid == 0
+    world_groups = set(int(g) for g in mj_model.geom_group[world])
+    hidden = ~world & ~np.isin(mj_model.geom_group, list(groups))
+    clash = world_groups & set(int(g) for g in mj_model.geom_group[hidden])
+    if clash:
+        raise ValueError(f"robot geoms outside depth.robot_groups share group(s) {sorted(clash)} "
+                         "with the terrain: no geomgroup mask separates them")
+    return np.asarray(geomgroup_mask(tuple(sorted(set(groups) | world_groups))), np.uint8)
+
+
+def check_depth(cfg: DepthConfig) -> None:
+    """Raise ValueError, naming the key and what is valid, for a camera that cannot work."""
+    problems = []
+    if cfg.width < 1 or cfg.height < 1:
+        problems.append(f"depth.width and depth.height must be >= 1 pixel, got "
+                        f"{cfg.width} x {cfg.height}")
+    if not 0 < cfg.near < cfg.far:
+        problems.append(f"depth.near and depth.far must satisfy 0 < near < far (m), got "
+                        f"{cfg.near} and {cfg.far}")
+    if cfg.march_samples < 2:
+        problems.append(f"depth.march_samples must be >= 2, got {cfg.march_samples}")
+    groups = tuple(cfg.robot_groups)
+    if (any(not isinstance(g, int) or not 0 <= g < mujoco.mjNGROUP for g in groups)
+            or len(set(groups)) != len(groups)):
+        problems.append(f"depth.robot_groups must be distinct geom groups in "
+                        f"0..{mujoco.mjNGROUP - 1} (() = robot not in the image), got {groups}")
+    if problems:
+        raise ValueError("; ".join(problems))
+
+
+def robot_ray_distances(model: mjx.Model, data: mjx.Data, origin: jax.Array, dirs: jax.Array,
+                        groups: tuple[int, ...]) -> jax.Array:
+    """Distance along each ray to the robot's geoms in `groups` (inf where none is hit).
 
     `flg_static=False` leaves out world geoms (the terrain), so only the robot is tested.
+    The group mask is applied when mjx.ray is traced, so a geom left out costs nothing.
     """
-    dist, _ = jax.vmap(lambda d: mjx.ray(model, data, origin, d, flg_static=False))(dirs)
+    if not groups:
+        return jnp.full(dirs.shape[:-1], jnp.inf, dtype=dirs.dtype)
+    mask = geomgroup_mask(tuple(groups))
+    dist, _ = jax.vmap(lambda d: mjx.ray(model, data, origin, d, geomgroup=mask,
+                                         flg_static=False))(dirs)
     return jnp.where(dist < 0, jnp.inf, dist)
 
 
@@ -301,6 +349,7 @@ def depth_image(cfg: DepthConfig, model: mjx.Model, data: mjx.Data, directions: 
     pos, _, rpy = base_pose(data, robot)
     origin, dirs = depth_rays(cfg, directions, pos, rpy[2])
     t_terrain = terrain_ray_distances(cfg, heights, cell, grid_origin, origin, dirs, blocks)
-    t = jnp.minimum(t_terrain, robot_ray_distances(model, data, origin, dirs))
+    t = jnp.minimum(t_terrain, robot_ray_distances(model, data, origin, dirs,
+                                                   cfg.robot_groups))
     value = (jnp.clip(t, cfg.near, cfg.far) - cfg.near) / (cfg.far - cfg.near)
     return value.reshape(cfg.height, cfg.width, 1)

@@ -53,7 +53,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_biped import config as config_lib
-from mjx_biped import curriculum, evaluation, networks, presets, terrain
+from mjx_biped import curriculum, evaluation, networks, presets, sensing, terrain
 from mjx_biped.config import CurriculumStage, TrainConfig
 from mjx_biped.evaluation import CheckpointError
 
@@ -133,6 +133,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
         raise UsageError(f"unknown ablation {cfg.ablation!r}; valid: {', '.join(ABLATIONS)}")
     try:
         curriculum.validate(cfg.env)
+        sensing.check_depth(cfg.env.depth)
     except ValueError as e:
         raise UsageError(str(e)) from None
     positive = {"ppo.num_envs": p.num_envs, "ppo.num_timesteps": p.num_timesteps,

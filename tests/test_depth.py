@@ -51,7 +51,8 @@ def test_flat_ground_at_known_height(envs):
     origin, dirs = (np.asarray(a) for a in env.depth_rays(state))
     image = np.asarray(jax.jit(env.render)(state.pipeline_state)).ravel()
     robot = np.asarray(sensing.robot_ray_distances(env.mjx_model, state.pipeline_state,
-                                                   jnp.asarray(origin), jnp.asarray(dirs)))
+                                                   jnp.asarray(origin), jnp.asarray(dirs),
+                                                   cfg.robot_groups))
     expected = origin[2] / -dirs[:, 2]  # the run-up under the camera is at height 0
     hits = dirs[:, 2] < 0
     ground_xy = origin[:2] + expected[:, None] * dirs[:, :2]
@@ -193,8 +194,84 @@ def test_image_is_the_nearer_of_its_two_halves(envs):
     terrain_t = sensing.terrain_ray_distances(cfg, env.tables.heights, env.tables.cell,
                                               env.tables.origin, origin, dirs,
                                               env.height_blocks)
-    robot_t = sensing.robot_ray_distances(env.mjx_model, data, origin, dirs)
+    robot_t = sensing.robot_ray_distances(env.mjx_model, data, origin, dirs, cfg.robot_groups)
     t = np.clip(np.minimum(np.asarray(terrain_t), np.asarray(robot_t)), cfg.near, cfg.far)
     image = np.asarray(jax.jit(env.render)(data)).ravel()
     assert np.isfinite(np.asarray(robot_t)).sum() > 0  # the feet are in view
     np.testing.assert_allclose(image, (t - cfg.near) / (cfg.far - cfg.near), atol=1e-5)
+
+
+# ---- which of the robot's geoms the camera sees (depth.robot_groups) ----------------------
+
+def _sole_facing_rays(env, state):
+    """Rays from the camera straight at each sole sphere's outermost point (past the box)."""
+    data = state.pipeline_state
+    origin, _ = env.depth_rays(state)
+    soles = np.asarray(data.geom_xpos)[np.asarray(env.robot.sole_geoms)]
+    dirs = soles - np.asarray(origin)[None]
+    return origin, jnp.asarray(dirs / np.linalg.norm(dirs, axis=1, keepdims=True), jnp.float32)
+
+
+def test_robot_groups_select_the_geoms_the_rays_hit(envs):
+    """The default (0, 1, 2) leaves the collision-only sole spheres (group 3) out, as MuJoCo's
+    renderer does; naming group 3 brings them back; () leaves the robot out entirely."""
+    env = envs["gaps"]
+    state = env.reset(jax.random.PRNGKey(0))
+    data = state.pipeline_state
+    m = env.mj_model
+    assert set(m.geom_group[np.asarray(env.robot.sole_geoms)]) == {3}
+    origin, dirs = _sole_facing_rays(env, state)
+    cast = {groups: np.asarray(sensing.robot_ray_distances(env.mjx_model, data, origin, dirs,
+                                                           groups))
+            for groups in ((0, 1, 2), (0, 1, 2, 3), (3,), ())}
+    centre = np.linalg.norm(np.asarray(data.geom_xpos)[np.asarray(env.robot.sole_geoms)]
+                            - np.asarray(origin)[None], axis=1)
+    # With group 3 every ray stops on its sphere (radius 2 cm) or on the box in front of it.
+    assert np.all(cast[(0, 1, 2, 3)] <= centre - 0.0199)
+    assert np.all(np.abs(cast[(3,)] - (centre - 0.02)) < 1e-3)  # the sphere alone: exact
+    # Without it a ray either misses or ends on the foot box, never on a sphere's surface.
+    seen = cast[(0, 1, 2)]
+    assert np.all(np.isinf(seen) | (np.abs(seen - (centre - 0.02)) > 1e-3))
+    assert np.all(np.isinf(cast[()]))
+
+
+def test_image_without_robot_is_the_terrain_alone(envs):
+    env = envs["stairs"]
+    blind = make_env("stairs", dataclasses.replace(
+        env.cfg, depth=dataclasses.replace(env.cfg.depth, robot_groups=())),
+        n_levels=1, n_variants=1, levels=(10,))
+    state = env.reset(jax.random.PRNGKey(3))
+    data = state.pipeline_state
+    cfg = env.cfg.depth
+    origin, dirs = env.depth_rays(state)
+    terrain_t = np.asarray(sensing.terrain_ray_distances(
+        cfg, env.tables.heights, env.tables.cell, env.tables.origin, origin, dirs,
+        env.height_blocks))
+    expected = (np.clip(terrain_t, cfg.near, cfg.far) - cfg.near) / (cfg.far - cfg.near)
+    with_robot = np.asarray(jax.jit(env.render)(data)).ravel()
+    without = np.asarray(jax.jit(blind.render)(data)).ravel()
+    np.testing.assert_allclose(without, expected, atol=1e-5)
+    assert np.sum(without - with_robot > 0.05) > 10  # the legs were in the default image
+
+
+def test_mj_ray_mask_keeps_the_terrain_and_refuses_a_clash(envs):
+    m = envs["flat"].mj_model
+    np.testing.assert_array_equal(sensing.mj_ray_geomgroup(m, (1, 2)), [1, 1, 1, 0, 0, 0])
+    np.testing.assert_array_equal(sensing.mj_ray_geomgroup(m, ()), [1, 0, 0, 0, 0, 0])
+    clash = mujoco.MjModel.from_xml_string(
+        "<mujoco><worldbody><geom type='plane' size='1 1 1'/>"
+        "<body><freejoint/><geom type='sphere' size='0.1'/></body></worldbody></mujoco>")
+    with pytest.raises(ValueError, match="share group"):
+        sensing.mj_ray_geomgroup(clash, (1,))
+
+
+@pytest.mark.parametrize("override, fragment", [
+    ("env.depth.robot_groups=(1,7)", "depth.robot_groups must be distinct geom groups in 0..5"),
+    ("env.depth.robot_groups=(1,1)", "depth.robot_groups must be distinct"),
+    ("env.depth.march_samples=1", "depth.march_samples must be >= 2"),
+    ("env.depth.near=2.5", "0 < near < far"),
+])
+def test_bad_depth_settings_are_one_line_usage_errors(override, fragment):
+    from mjx_biped.training import UsageError, resolve_config
+    with pytest.raises(UsageError, match=fragment.replace("(", r"\(").replace(")", r"\)")):
+        resolve_config("flat", [override])
