@@ -185,10 +185,13 @@ def test_speed_call(fake_bin: dict[str, str], tmp_path: pathlib.Path) -> None:
     work = tmp_path / "work"
     calls = _run("gpu_speed.sh", fake_bin, [], tmp_path, WORK=str(work))
     assert [_check_speed_call(c) for c in calls] == [
-        "train", "profile", "depth", "depth", "bf16", "physics", "env"]
+        "train", "profile", "depth", "depth", "depth", "bf16", "physics", "env"]
     train = train_throughput.build_parser().parse_args(calls[0][1:])
     assert train.batch == [8192, 4096] and not train.no_compare  # beside raw env and humanoid
-    assert physics_settings.build_parser().parse_args(calls[5][1:]).setting == [
+    # the depth stage: the wrapper at the default march, then at 32 samples
+    assert [throughput.build_parser().parse_args(c[1:]).overrides for c in calls[3:5]] == [
+        [], ["depth.march_samples=32"]]
+    assert physics_settings.build_parser().parse_args(calls[6][1:]).setting == [
         "", "sim.solver_iterations=2", "sim.solver_iterations=1"]
     stages = (work / "stages.txt").read_text().splitlines()
     assert [s.split(" rc=")[0] for s in stages if " rc=" in s] == [
