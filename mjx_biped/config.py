@@ -261,6 +261,12 @@ class PPOConfig:
     num_minibatches: int = 32
     num_updates_per_batch: int = 4
     learning_rate: float = 3e-4
+    # "none": Adam at learning_rate throughout. "adaptive_kl" (Brax's ADAPTIVE_KL, the rule
+    # legged_gym's PPO uses): after each minibatch step the rate is divided by 1.5 when the
+    # policy's KL from the one that collected the data exceeds 2 x desired_kl and multiplied
+    # by 1.5 under half of it (kept in 1e-5..1e-2), starting from learning_rate.
+    learning_rate_schedule: str = "none"
+    desired_kl: float = 0.01
     entropy_cost: float = 1e-3
     discounting: float = 0.99
     gae_lambda: float = 0.95

@@ -63,6 +63,9 @@ CHECKPOINT_FORMAT = "mjx_biped/ppo-checkpoint/1"
 # camera is off: on 2 CPU cores its ray casts cut the env from ~1300 to ~250 steps/s, the CNN
 # training is slower still, and the first 32-env epoch took ~10 minutes to compile
 # (env.depth.enabled=true brings it back).
+# PPOConfig.learning_rate_schedule -> Brax PPO's learning_rate_schedule.
+LR_SCHEDULES: dict[str, str | None] = {"none": None, "adaptive_kl": "ADAPTIVE_KL"}
+
 CPU_PROFILE: tuple[str, ...] = (
     "env.depth.enabled=false",
     "ppo.num_envs=32",
@@ -149,6 +152,13 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     if not 0 <= cfg.stop_at_pct <= 100:  # also rejects NaN
         raise UsageError(f"stop_at_pct must be a distance percentage in 0..100 (0 = none), got "
                          f"{cfg.stop_at_pct}")
+    if p.learning_rate_schedule not in LR_SCHEDULES:
+        raise UsageError(f"ppo.learning_rate_schedule must be one of {', '.join(LR_SCHEDULES)}, "
+                         f"got {p.learning_rate_schedule!r}")
+    if not (p.desired_kl > 0 and math.isfinite(p.desired_kl)):
+        raise UsageError(f"ppo.desired_kl must be > 0, got {p.desired_kl}")
+    if not (p.learning_rate > 0 and math.isfinite(p.learning_rate)):
+        raise UsageError(f"ppo.learning_rate must be > 0, got {p.learning_rate}")
     if (p.batch_size * p.num_minibatches) % p.num_envs:
         raise UsageError(
             f"ppo.batch_size * ppo.num_minibatches ({p.batch_size} * {p.num_minibatches}) must "
@@ -511,7 +521,7 @@ class _IdleEvalEnv:
 
 _PER_EPISODE_SUMS = ("reward/", "sum_reward", "length", "success", "fall", "timeout",
                      "nonfinite")
-_LOSSES = ("total_loss", "policy_loss", "v_loss", "entropy_loss", "kl_mean")
+_LOSSES = ("total_loss", "policy_loss", "v_loss", "entropy_loss", "kl_mean", "learning_rate")
 
 
 def report_row(step: int, episode: dict, levels: dict | None, ev: dict | None,
@@ -1015,6 +1025,8 @@ class _Run:
                     wrap_env=True, wrap_env_fn=self.wrap_env_fn, num_envs=p.num_envs,
                     episode_length=cfg.env.episode_steps, action_repeat=1,
                     learning_rate=p.learning_rate, entropy_cost=p.entropy_cost,
+                    learning_rate_schedule=LR_SCHEDULES[p.learning_rate_schedule],
+                    desired_kl=p.desired_kl,
                     discounting=p.discounting, unroll_length=p.unroll_length,
                     batch_size=p.batch_size, num_minibatches=p.num_minibatches,
                     num_updates_per_batch=p.num_updates_per_batch,

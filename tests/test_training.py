@@ -259,6 +259,40 @@ def test_resolve_config_layers() -> None:
         training.resolve_config("flat", num_envs=48, on_cpu=True)  # 32 * 8 = 256 % 48
 
 
+class _Captured(Exception):
+    pass
+
+
+def test_learning_rate_schedule_reaches_brax_ppo(tmp_path: pathlib.Path,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    """ppo.learning_rate_schedule / ppo.desired_kl arrive in Brax's ppo.train as its own
+    values (ADAPTIVE_KL or None), and a bad one is a one-line usage error."""
+    from brax.training.agents.ppo import optimizer as ppo_optimizer
+    from brax.training.agents.ppo import train as brax_ppo
+
+    for name, brax_name in training.LR_SCHEDULES.items():
+        ppo_optimizer.LRSchedule(brax_name or "NONE")  # every value is one Brax knows
+    seen: list[dict] = []
+
+    def fake_train(**kwargs):
+        seen.append(kwargs)
+        raise _Captured
+
+    monkeypatch.setattr(brax_ppo, "train", fake_train)
+    for overrides, expected in (([], (None, 0.01)),
+                                (["ppo.learning_rate_schedule=adaptive_kl", "ppo.desired_kl=0.02"],
+                                 ("ADAPTIVE_KL", 0.02))):
+        cfg = training.resolve_config("flat", TINY + overrides, timesteps=TIMESTEPS, on_cpu=True)
+        with pytest.raises(_Captured):
+            training.train(cfg, tmp_path / f"run{len(seen)}")
+        assert (seen[-1]["learning_rate_schedule"], seen[-1]["desired_kl"]) == expected
+    for bad, fragment in (("ppo.learning_rate_schedule=cosine", "one of none, adaptive_kl"),
+                          ("ppo.desired_kl=0", "ppo.desired_kl must be > 0"),
+                          ("ppo.learning_rate=-1", "ppo.learning_rate must be > 0")):
+        with pytest.raises(training.UsageError, match=fragment):
+            training.resolve_config("flat", [bad], on_cpu=True)
+
+
 def test_network_factory_state_mlp_and_pixel_cnn() -> None:
     """An MLP on the normalised state; with a "pixels/" key, a CNN on it beside the state."""
     factory = networks.network_factory(PPOConfig(policy_hidden=(8,), value_hidden=(8,)))
