@@ -521,7 +521,10 @@ class _IdleEvalEnv:
 
 _PER_EPISODE_SUMS = ("reward/", "sum_reward", "length", "success", "fall", "timeout",
                      "nonfinite")
-_LOSSES = ("total_loss", "policy_loss", "v_loss", "entropy_loss", "kl_mean", "learning_rate")
+# Brax's PPO loss metrics kept in metrics.jsonl as loss/NAME (the policy's mean and smallest
+# pre-tanh std tell a collapsing exploration from large updates when kl_mean jumps).
+_LOSSES = ("total_loss", "policy_loss", "v_loss", "entropy_loss", "kl_mean", "learning_rate",
+           "policy_dist_mean_std", "policy_dist_min_std")
 
 
 def report_row(step: int, episode: dict, levels: dict | None, ev: dict | None,
