@@ -274,6 +274,10 @@ class PPOConfig:
     reward_scaling: float = 1.0
     max_grad_norm: float = 1.0
     normalize_observations: bool = True  # running mean/std on obs["state"] (never on pixels)
+    # Clip the normalised state to +-obs_clip before the networks (0 = off, Brax's default).
+    # While the robot falls its velocities reach 20-30 running stds (RESULTS.md, the
+    # adaptive-KL section), where a small weight change moves the output far.
+    obs_clip: float = 0.0
     policy_hidden: tuple[int, ...] = (256, 256, 128)
     value_hidden: tuple[int, ...] = (256, 256, 128)
     activation: str = "swish"  # a name in brax.training.networks.ACTIVATION

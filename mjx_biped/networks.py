@@ -69,6 +69,12 @@ def check_action_std_scale(scale: float) -> float:
     return scale
 
 
+def check_obs_clip(clip: float) -> float:
+    if not (clip >= 0 and math.isfinite(clip)):
+        raise ValueError(f"must be >= 0 (0 = off), got {clip}")
+    return clip
+
+
 def check_cnn(cnn: CNNConfig) -> CNNConfig:
     """ppo.cnn: equally long, non-empty lists of positive integers and a known pool (the
     messages name the ppo.cnn keys)."""
@@ -116,15 +122,27 @@ def make_networks(
     dtype: str = "float32",
     action_std_scale: float = 1.0,
     cnn: CNNConfig = CNNConfig(),
+    obs_clip: float = 0.0,
 ) -> ppo_networks.PPONetworks:
-    """PPO policy (tanh-Gaussian) and value networks for a dict observation."""
+    """PPO policy (tanh-Gaussian) and value networks for a dict observation.
+
+    `obs_clip` > 0 clips what `preprocess_observations_fn` returns (the normalised state)
+    to +-obs_clip.
+    """
     if not isinstance(observation_size, Mapping) or STATE_KEY not in observation_size:
         raise ValueError(f"the observation must be a dict with a {STATE_KEY!r} key, "
                          f"got {observation_size!r}")
     act = activation_fn(activation)
     compute = compute_dtype(dtype)
     check_action_std_scale(action_std_scale)
+    check_obs_clip(obs_clip)
     check_cnn(cnn)
+    if obs_clip > 0:
+        unclipped = preprocess_observations_fn
+
+        def preprocess_observations_fn(obs: Any, processor_params: Any) -> Any:
+            return jax.tree_util.tree_map(lambda x: jnp.clip(x, -obs_clip, obs_clip),
+                                          unclipped(obs, processor_params))
     if compute == jnp.float32:
         return _make_float32_networks(observation_size, action_size, preprocess_observations_fn,
                                       policy_hidden, value_hidden, act, action_std_scale, cnn)
@@ -190,8 +208,9 @@ def network_factory(cfg: PPOConfig) -> Callable[..., ppo_networks.PPONetworks]:
     activation_fn(cfg.activation)  # fail early on a bad name
     compute_dtype(cfg.network_dtype)
     check_action_std_scale(cfg.action_std_scale)
+    check_obs_clip(cfg.obs_clip)
     check_cnn(cfg.cnn)
     return functools.partial(make_networks, policy_hidden=tuple(cfg.policy_hidden),
                              value_hidden=tuple(cfg.value_hidden), activation=cfg.activation,
                              dtype=cfg.network_dtype, action_std_scale=cfg.action_std_scale,
-                             cnn=cfg.cnn)
+                             cnn=cfg.cnn, obs_clip=cfg.obs_clip)

@@ -171,7 +171,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     # The network settings, with the checks network_factory runs, named by their key.
     for key, check in (("activation", networks.activation_fn),
                        ("network_dtype", networks.compute_dtype),
-                       ("action_std_scale", networks.check_action_std_scale)):
+                       ("action_std_scale", networks.check_action_std_scale),
+                       ("obs_clip", networks.check_obs_clip)):
         try:
             check(getattr(p, key))
         except ValueError as e:

@@ -379,6 +379,34 @@ def test_action_std_scale_multiplies_the_exploration_std_only() -> None:
         training.resolve_config("flat", ["ppo.action_std_scale=0"], on_cpu=True)
 
 
+def test_obs_clip_bounds_the_normalised_state_the_networks_see() -> None:
+    """ppo.obs_clip=c: a state c' > c running stds out reads as c; inside +-c nothing changes;
+    the same for the state-only and the vision networks, the policy and the value."""
+    norm = running_statistics.init_state({"state": specs.Array((51,), jnp.float32)})
+    far, edge, inside = (jnp.full((2, 51), v) for v in (30.0, 5.0, 2.0))
+    pixels = {"pixels/depth": jnp.full((2, 48, 48, 1), 0.5)}
+    for size in ({"state": (51,)}, {"state": (51,), "pixels/depth": (48, 48, 1)}):
+        extra = pixels if len(size) > 1 else {}
+        nets = [networks.network_factory(PPOConfig(policy_hidden=(8,), value_hidden=(8,),
+                                                   obs_clip=c))(
+            size, 12, preprocess_observations_fn=running_statistics.normalize)
+            for c in (0.0, 5.0)]
+        p = nets[0].policy_network.init(jax.random.PRNGKey(0))
+        v = nets[0].value_network.init(jax.random.PRNGKey(1))
+
+        def out(net, state):
+            obs = {"state": state, **extra}
+            return (net.policy_network.apply(norm, p, obs), net.value_network.apply(norm, v, obs))
+
+        for a, b in zip(out(nets[1], far), out(nets[0], edge)):
+            np.testing.assert_allclose(a, b, rtol=1e-6)  # clipped to the edge
+        for a, b in zip(out(nets[1], inside), out(nets[0], inside)):
+            np.testing.assert_allclose(a, b, rtol=1e-6)  # untouched inside
+        assert not np.allclose(out(nets[0], far)[0], out(nets[0], edge)[0])  # off by default
+    with pytest.raises(training.UsageError, match="ppo.obs_clip: must be >= 0"):
+        training.resolve_config("flat", ["ppo.obs_clip=-1"], on_cpu=True)
+
+
 def test_bfloat16_networks_compute_in_bfloat16_on_float32_parameters() -> None:
     """Mixed precision: the same float32 parameters, bfloat16 matmuls, float32 out and grads."""
     small = dict(policy_hidden=(32,), value_hidden=(32,))
