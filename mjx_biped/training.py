@@ -59,13 +59,13 @@ from mjx_biped.evaluation import CheckpointError
 
 CHECKPOINT_FORMAT = "mjx_biped/ppo-checkpoint/1"
 
+# PPOConfig.learning_rate_schedule -> Brax PPO's learning_rate_schedule.
+LR_SCHEDULES: dict[str, str | None] = {"none": None, "adaptive_kl": "ADAPTIVE_KL"}
+
 # Without an accelerator: a configuration that trains in minutes on a laptop CPU. The depth
 # camera is off: on 2 CPU cores its ray casts cut the env from ~1300 to ~250 steps/s, the CNN
 # training is slower still, and the first 32-env epoch took ~10 minutes to compile
 # (env.depth.enabled=true brings it back).
-# PPOConfig.learning_rate_schedule -> Brax PPO's learning_rate_schedule.
-LR_SCHEDULES: dict[str, str | None] = {"none": None, "adaptive_kl": "ADAPTIVE_KL"}
-
 CPU_PROFILE: tuple[str, ...] = (
     "env.depth.enabled=false",
     "ppo.num_envs=32",
