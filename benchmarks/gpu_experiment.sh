@@ -15,6 +15,7 @@ BUDGET=${BUDGET:-480}
 TABLES=${TABLES:-main}
 TRIALS=${TRIALS:-500}
 RESULTS=${RESULTS:-results}
+PACK=${PACK:-$OUT/results.tgz}  # where the packed results folder goes
 mkdir -p "$RESULTS"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$RESULTS/gpu.txt" 2>&1
 # The budget covers the training call; evaluation (500 trials) follows it.
@@ -22,5 +23,5 @@ timeout $((BUDGET + 120)) python -m mjx_biped.experiments $TABLES --terrain "$TE
   --time-budget "$BUDGET" --trials "$TRIALS" --results "$RESULTS" "$@" \
   > "$RESULTS/experiment-$TERRAIN.log" 2>&1
 echo "experiments rc=$?" >> "$RESULTS/experiment-$TERRAIN.log"
-bash "$(dirname "$0")/pack_results.sh" "$RESULTS" "$OUT/results.tgz"
+bash "$(dirname "$0")/pack_results.sh" "$RESULTS" "$PACK"
 tail -n 30 "$RESULTS/experiment-$TERRAIN.log"

@@ -28,7 +28,8 @@ from mjx_biped import evaluation, experiments, training  # noqa: E402
 
 # Records argv (unit-separated) and, like train.py, makes two checkpoints in any --run-dir.
 FAKE_PYTHON = """#!/usr/bin/env bash
-printf '%s\\037' "$@" >> "$FAKE_LOG"; printf '\\n' >> "$FAKE_LOG"
+# One write per call, so that two scripts running side by side keep whole lines.
+line=$(printf '%s\\037' "$@"); printf '%s\\n' "$line" >> "$FAKE_LOG"
 prev=""
 for a in "$@"; do
   [ "$prev" = "--run-dir" ] && mkdir -p "$a/checkpoints/000000001000" "$a/checkpoints/000000002000"
@@ -133,6 +134,25 @@ def test_experiment_call(fake_bin: dict[str, str], tmp_path: pathlib.Path) -> No
     names = _members(pathlib.Path(fake_bin["OUT"]) / "results.tgz")
     assert any(n.endswith("000000000900") for n in names)
     assert not any("000000000500" in n for n in names)
+
+
+def test_experiment_pair_call(fake_bin: dict[str, str], tmp_path: pathlib.Path) -> None:
+    # Two cells at once, each with its own results folder, overrides and packed archive.
+    a = "ppo.num_envs=1024 env.depth.enabled=false"
+    calls = _run("gpu_experiment_pair.sh", fake_bin, [], tmp_path, TERRAIN="flat",
+                 BUDGET="430", TABLES="main", A=a, B=a + " ppo.obs_clip=5")
+    assert len(calls) == 2 and all(c[:2] == ["-m", "mjx_biped.experiments"] for c in calls)
+    for c in calls:
+        _check_experiments(c[2:])
+    by_folder = {c[c.index("--results") + 1]: c for c in calls}
+    assert set(by_folder) == {"results-a", "results-b"}
+    assert "ppo.obs_clip=5" in by_folder["results-b"]
+    assert "ppo.obs_clip=5" not in by_folder["results-a"]
+    out = pathlib.Path(fake_bin["OUT"])
+    for side in ("a", "b"):
+        names = _members(out / f"results-{side}.tgz")
+        assert f"results-{side}/experiment-flat.log" in names
+    assert not (out / "results.tgz").exists()
 
 
 def test_a_short_first_learning_call_skips_training(fake_bin: dict[str, str],

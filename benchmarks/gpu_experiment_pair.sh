@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# Two experiments cells side by side on one GPU, in one device call: A's overrides into
+# results-a/, B's into results-b/, each process given FRACTION of the GPU's memory. At 1024
+# state-only envs one training run leaves most of an H100 idle (the update's minibatches are
+# small), so a pair costs about the device time of one; the steps/s each logs are shared-GPU
+# figures, not throughput benchmarks. Packs $OUT/results-a.tgz and $OUT/results-b.tgz.
+#
+#   TERRAIN=flat BUDGET=430 A="ppo.num_envs=1024 env.depth.enabled=false" \
+#     B="ppo.num_envs=1024 env.depth.enabled=false ppo.obs_clip=5" \
+#     MJX_BIPED_COMMIT=$(git rev-parse --short HEAD) bash benchmarks/gpu_experiment_pair.sh
+set -u
+: "${OUT:?set OUT to the output folder}"
+: "${A?set A to the first cell's TrainConfig overrides (may be empty)}"
+: "${B?set B to the second cell's TrainConfig overrides (may be empty)}"
+FRACTION=${FRACTION:-0.45}
+here=$(dirname "$0")
+# Word splitting of $A and $B is wanted: each is a list of KEY=VALUE words.
+# shellcheck disable=SC2086
+XLA_PYTHON_CLIENT_MEM_FRACTION=$FRACTION RESULTS=results-a PACK="$OUT/results-a.tgz" \
+  bash "$here/gpu_experiment.sh" $A > "$OUT/pair-a.txt" 2>&1 &
+pid_a=$!
+# shellcheck disable=SC2086
+XLA_PYTHON_CLIENT_MEM_FRACTION=$FRACTION RESULTS=results-b PACK="$OUT/results-b.tgz" \
+  bash "$here/gpu_experiment.sh" $B > "$OUT/pair-b.txt" 2>&1 &
+pid_b=$!
+wait "$pid_a"; rc_a=$?
+wait "$pid_b"; rc_b=$?
+echo "pair: a rc=$rc_a ($A); b rc=$rc_b ($B)"
+tail -n 12 "$OUT/pair-a.txt" "$OUT/pair-b.txt"
