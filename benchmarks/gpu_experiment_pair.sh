@@ -2,8 +2,9 @@
 # Two experiments cells side by side on one GPU, in one device call: A's overrides into
 # results-a/, B's into results-b/, each process given FRACTION of the GPU's memory. At 1024
 # state-only envs one training run leaves most of an H100 idle (the update's minibatches are
-# small), so a pair costs about the device time of one; the steps/s each logs are shared-GPU
-# figures, not throughput benchmarks. Packs $OUT/results-a.tgz and $OUT/results-b.tgz.
+# small), so a pair should cost about the device time of one (not yet measured); the
+# steps/s each logs are shared-GPU figures, not throughput benchmarks. Packs
+# $OUT/results-a.tgz and $OUT/results-b.tgz.
 #
 #   TERRAIN=flat BUDGET=430 A="ppo.num_envs=1024 env.depth.enabled=false" \
 #     B="ppo.num_envs=1024 env.depth.enabled=false ppo.obs_clip=5" \
