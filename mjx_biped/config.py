@@ -135,6 +135,26 @@ class TerminationConfig:
 
 
 @dataclass(frozen=True)
+class PathObsConfig:
+    """An optional path command appended to the 51-number state (sensing.path_ahead).
+
+    The paper's robot learns where the path goes from its depth image; without the camera
+    (the CPU profile, blind GPU runs) the state says nothing of it, and a robot walking
+    perfectly straight leaves the flat d10 path at its first bend, 11-12% of the evaluation
+    distance. With lookahead distances set, the state gains the centreline point that far
+    past the robot's progress, (x, y) in the heading frame, per distance. () = off: the
+    paper's 51 numbers.
+    """
+
+    lookahead: tuple[float, ...] = ()  # m along the path past the robot's progress
+
+    @property
+    def size(self) -> int:
+        """Numbers this adds to the state."""
+        return 2 * len(self.lookahead)
+
+
+@dataclass(frozen=True)
 class DepthConfig:
     """The 48x48 depth sensor on the base (sensing.py): a gimballed pinhole camera.
 
@@ -223,6 +243,7 @@ class EnvConfig:
     termination: TerminationConfig = field(default_factory=TerminationConfig)
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
     depth: DepthConfig = field(default_factory=DepthConfig)
+    path_obs: PathObsConfig = field(default_factory=PathObsConfig)
     goal_speed: float = 1.0  # m/s along the path (goal reward and guide target)
     spawn_height: float = 0.0  # m above the nominal pose's sole-on-ground height at respawn
 

@@ -107,6 +107,7 @@ class BipedEnv(Env):
     """The biped on one terrain type; each env of a batch on its own tile and levels."""
 
     def __init__(self, cfg: EnvConfig, grid: terrain.TerrainGrid):
+        sensing.check_path_obs(cfg.path_obs)
         self.cfg = cfg
         self.grid = grid
         self.mj_model = build_model(cfg, grid)
@@ -128,6 +129,7 @@ class BipedEnv(Env):
             spawn=jnp.asarray(grid.spawn, jnp.float32),
         )
         self._data0 = mjx.make_data(self.mjx_model, device=device)
+        self._lookahead = jnp.asarray(cfg.path_obs.lookahead, jnp.float32)
         self._sole_geoms = jnp.asarray(self.robot.sole_geoms)
         # A landing sooner than 0.4 of a step after the last one is the lifted foot chattering.
         self._min_swing_steps = max(1, int(round(0.4 * cfg.gait.step_time * cfg.sim.control_hz)))
@@ -193,8 +195,8 @@ class BipedEnv(Env):
         sole_xyz = data.geom_xpos[r.sole_geoms]
         contact = sensing.geometric_contacts(sole_xyz, self._ground(sole_xyz[:, :2]),
                                              r.sole_radius)
-        progress, _, _ = paths.project(self.tables.path[row, variant],
-                                       self.tables.path_cum[row, variant], qpos[:2])
+        path, cum = self.tables.path[row, variant], self.tables.path_cum[row, variant]
+        progress, _, _ = paths.project(path, cum, qpos[:2])
         info = EnvInfo(
             rng=rng, levels=levels, row=row.astype(jnp.int32), variant=variant.astype(jnp.int32),
             gait=gait_state,
@@ -206,7 +208,8 @@ class BipedEnv(Env):
         if render:
             info = info.replace(depth=self.render(data))
         height = qpos[2] - ground
-        obs = self._observe(data, info, contact, height)
+        obs = self._observe(data, info, contact, height,
+                            path_cmd=self._path_command(path, cum, progress, qpos[:2], spawn[2]))
         metrics = {name: jnp.float32(0.0) for name in self.metric_names()}
         return State(pipeline_state=data, obs=obs, reward=jnp.float32(0.0),
                      done=jnp.float32(0.0), metrics=metrics,
@@ -359,7 +362,8 @@ class BipedEnv(Env):
         new_info = info.replace(
             rng=rng, gait=gait_state, perturb=perturb, contact=contact, steps=steps,
             progress=jnp.where(finite, progress, info.progress), max_progress=max_progress)
-        obs = self._observe(data, new_info, contact, height, prev_contact=info.contact)
+        obs = self._observe(data, new_info, contact, height, prev_contact=info.contact,
+                            path_cmd=self._path_command(path, cum, progress, pos[:2], rpy[2]))
         obs = jax.tree_util.tree_map(lambda x: jnp.where(jnp.isfinite(x), x, 0.0), obs)
         reward = jnp.where(finite, reward, 0.0)
         terms = {k: jnp.where(finite, v, 0.0) for k, v in terms.items()}
@@ -380,11 +384,21 @@ class BipedEnv(Env):
             metrics=metrics,
             info={**state.info, "env": new_info, "truncation": truncation.astype(jnp.float32)})
 
+    def _path_command(self, path: jax.Array, cum: jax.Array, progress: jax.Array,
+                      base_xy: jax.Array, base_yaw: jax.Array) -> jax.Array | None:
+        """The optional path command (EnvConfig.path_obs); None when it is off."""
+        if not self.cfg.path_obs.lookahead:
+            return None
+        return sensing.path_ahead(path, cum, progress, base_xy, base_yaw, self._lookahead)
+
     def _observe(self, data: mjx.Data, info: EnvInfo, contact: jax.Array, height: jax.Array,
-                 prev_contact: jax.Array | None = None) -> dict[str, jax.Array]:
+                 prev_contact: jax.Array | None = None, path_cmd: jax.Array | None = None
+                 ) -> dict[str, jax.Array]:
         prev = contact if prev_contact is None else prev_contact
         rs = sensing.robot_state(data, self.robot, contact, prev, height,
                                  gait.swing_indicators(info.gait))
+        if path_cmd is not None:  # after the 51 numbers, so STATE_SLICES still hold
+            rs = jnp.concatenate([rs, path_cmd])
         if self.cfg.depth.enabled:
             return {OBS_STATE: rs, OBS_DEPTH: info.depth}
         return {OBS_STATE: rs}

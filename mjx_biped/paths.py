@@ -37,6 +37,21 @@ def project(path: jax.Array, cum: jax.Array, xy: jax.Array) -> tuple[jax.Array, 
     return progress, lateral, heading
 
 
+def point_at(path: jax.Array, cum: jax.Array, s: jax.Array) -> jax.Array:
+    """The point(s) of a polyline at arc length(s) `s` (...,), clamped to its two ends.
+
+    path: (P, 2) points (padding repeats the last point); cum: (P,) arc length at each point.
+    Returns (..., 2).
+    """
+    s = jnp.clip(s, 0.0, cum[-1])
+    # The segment holding s: the last point with cum <= s (padding segments have zero length
+    # and are never chosen before the end, where both ends coincide).
+    i = jnp.clip(jnp.searchsorted(cum, s, side="right") - 1, 0, cum.shape[0] - 2)
+    span = cum[i + 1] - cum[i]
+    t = jnp.where(span > 1e-9, (s - cum[i]) / jnp.where(span > 1e-9, span, 1.0), 0.0)
+    return path[i] + t[..., None] * (path[i + 1] - path[i])
+
+
 def ground_height(heights: jax.Array, cell: float, origin: jax.Array, xy: jax.Array) -> jax.Array:
     """Height of the heightfield surface at world point(s) xy (..., 2); clamped at the edges.
 

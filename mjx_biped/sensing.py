@@ -14,8 +14,8 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from mjx_biped.config import DepthConfig
-from mjx_biped.paths import ground_height
+from mjx_biped.config import DepthConfig, PathObsConfig
+from mjx_biped.paths import ground_height, point_at
 from mjx_biped.robot import Robot
 
 # The robot state rs_t, in the order of the paper and SPEC. Named once, used everywhere.
@@ -118,6 +118,21 @@ def robot_state(data: mjx.Data, robot: Robot, contact: jax.Array, prev_contact: 
         "swing": swing,
     }
     return jnp.concatenate([parts[name] for name, _ in STATE_LAYOUT])
+
+
+def path_ahead(path: jax.Array, cum: jax.Array, progress: jax.Array, base_xy: jax.Array,
+               base_yaw: jax.Array, lookahead: jax.Array) -> jax.Array:
+    """The path's centreline points `lookahead` metres past the robot's progress, as (x, y)
+    in the heading frame relative to the base (x forward, y left), flattened: (2 K,).
+
+    Not part of the paper's state: the paper's robot sees where a path bends in its depth
+    image, a blind one cannot (on the flat d10 path a robot walking perfectly straight
+    leaves it at 11-12% of the evaluation distance). At lookahead 0 it is the nearest
+    centreline point: the lateral offset, and the heading error once the path bends.
+    """
+    pts = point_at(path, cum, progress + lookahead)  # (K, 2) world
+    rel = (pts - base_xy) @ yaw_rotation(base_yaw)[:2, :2]  # rows rotated into the heading frame
+    return rel.reshape(-1)
 
 
 # --------------------------------------------------------------------------------------
@@ -320,6 +335,17 @@ def check_depth(cfg: DepthConfig) -> None:
                         f"0..{mujoco.mjNGROUP - 1} (() = robot not in the image), got {groups}")
     if problems:
         raise ValueError("; ".join(problems))
+
+
+MAX_LOOKAHEAD = 10.0  # m: the path command looks no further than this
+
+
+def check_path_obs(cfg: PathObsConfig) -> None:
+    """Raise ValueError, naming the key and what is valid, for lookaheads out of range."""
+    ahead = tuple(cfg.lookahead)
+    if any(not np.isfinite(a) or not 0.0 <= a <= MAX_LOOKAHEAD for a in ahead):
+        raise ValueError(f"path_obs.lookahead must be distances in 0..{MAX_LOOKAHEAD:g} m "
+                         f"(() = off), got {ahead}")
 
 
 def robot_ray_distances(model: mjx.Model, data: mjx.Data, origin: jax.Array, dirs: jax.Array,

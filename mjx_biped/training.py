@@ -77,6 +77,10 @@ CPU_PROFILE: tuple[str, ...] = (
     "eval_trials=16",
     "eval_variants=4",
     "env.terrain.n_variants=4",
+    # Blind, the robot cannot see where the flat path bends (walking straight it leaves the
+    # d10 path at 11-12% of the evaluation distance): the path command stands in for what
+    # the depth image would show. Set env.path_obs.lookahead=() for the paper's 51 numbers.
+    "env.path_obs.lookahead=(0.0,0.5,1.0)",
 )
 
 # Curriculum presets (the paper's ablations) by name: presets.py.
@@ -137,6 +141,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     try:
         curriculum.validate(cfg.env)
         sensing.check_depth(cfg.env.depth)
+        sensing.check_path_obs(cfg.env.path_obs)
     except ValueError as e:
         raise UsageError(str(e)) from None
     positive = {"ppo.num_envs": p.num_envs, "ppo.num_timesteps": p.num_timesteps,
