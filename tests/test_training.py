@@ -207,7 +207,8 @@ def test_load_policy_of_a_step_directory(run: dict) -> None:
     """A single checkpoint directory loads: the run's config and a deterministic policy."""
     policy, cfg = training.load_checkpoint_policy(run["dir"] / "checkpoints" / "000000002000")
     assert cfg == training.load_config(run["dir"] / "config.json")
-    obs = {"state": jnp.zeros((3, 51))}
+    assert cfg.env.path_obs.lookahead  # the CPU profile's path command: 51 + 6 numbers
+    obs = {"state": jnp.zeros((3, 51 + cfg.env.path_obs.size))}
     action = policy(obs, jax.random.PRNGKey(0))
     assert action.shape == (3, 12)
     assert np.all(np.abs(np.asarray(action)) <= 1.0)
@@ -482,7 +483,7 @@ def test_experiments_evaluate_and_report_a_finished_run(run: dict, tmp_path: pat
     assert not list(policies.glob(".*"))  # no temporary folders left
     loaded, cfg = training.load_checkpoint_policy(folder)
     assert cfg == training.load_config(folder / "config.json")
-    obs = {"state": jnp.zeros((2, 51))}
+    obs = {"state": jnp.zeros((2, 51 + cfg.env.path_obs.size))}
     orig, _ = training.load_checkpoint_policy(run["dir"])
     assert np.allclose(loaded(obs, jax.random.PRNGKey(0)), orig(obs, jax.random.PRNGKey(0)))
     readme = tmp_path / "README.md"
