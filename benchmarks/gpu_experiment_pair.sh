@@ -6,8 +6,11 @@
 # steps/s each logs are shared-GPU figures, not throughput benchmarks. Packs
 # $OUT/results-a.tgz and $OUT/results-b.tgz.
 #
-#   TERRAIN=flat BUDGET=430 A="ppo.num_envs=1024 env.depth.enabled=false" \
-#     B="ppo.num_envs=1024 env.depth.enabled=false ppo.obs_clip=5" \
+# (Blind cells want the path command, or the flat path's first bend ends every walk:
+# RESULTS.md, blind_ceiling.py.)
+#
+#   TERRAIN=flat BUDGET=400 A="ppo.num_envs=1024 env.depth.enabled=false env.path_obs.lookahead=0,0.5,1" \
+#     B="ppo.num_envs=1024 env.depth.enabled=false env.path_obs.lookahead=0,0.5,1 ppo.obs_clip=5" \
 #     MJX_BIPED_COMMIT=$(git rev-parse --short HEAD) bash benchmarks/gpu_experiment_pair.sh
 set -u
 : "${OUT:?set OUT to the output folder}"
