@@ -351,6 +351,8 @@ class BipedEnv(Env):
         timeout = steps >= cfg.episode_steps
         nonfinite = ~finite
         fall = fall & finite
+        # A fall with a foot in a pit (off the path, into a gap) rather than on the surface.
+        in_pit = jnp.min(data.geom_xpos[r.sole_geoms][:, 2]) < terrain.IN_PIT_BELOW
         success = success & finite & ~fall
         done = fall | success | timeout | nonfinite
         # Success and time limit end the episode without being terminal states for the value
@@ -373,6 +375,7 @@ class BipedEnv(Env):
             "distance_frac": jnp.clip(new_info.max_progress / info.path_length, 0.0, 1.0),
             "success": success.astype(jnp.float32),
             "fall": fall.astype(jnp.float32),
+            "fall_pit": (fall & in_pit).astype(jnp.float32),
             "timeout": (timeout & ~fall & ~success & finite).astype(jnp.float32),
             "nonfinite": nonfinite.astype(jnp.float32),
             "difficulty": info.levels.difficulty.astype(jnp.float32),
@@ -414,7 +417,7 @@ class BipedEnv(Env):
     def metric_names() -> tuple[str, ...]:
         """Keys of `State.metrics` (per step)."""
         return tuple(f"reward/{n}" for n in rewards.REWARD_TERMS) + (
-            "distance", "distance_frac", "success", "fall", "timeout", "nonfinite",
+            "distance", "distance_frac", "success", "fall", "fall_pit", "timeout", "nonfinite",
             "difficulty", "guide_level", "perturb_level")
 
     # ---- inspection ----------------------------------------------------------------------

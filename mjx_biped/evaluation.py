@@ -39,7 +39,8 @@ RECORD_STRIDE = 4  # control steps between kept poses: 120 Hz / 4 = 30 frames pe
 CHUNK_STEPS = 60  # control steps between checks that every trial has ended (0.5 s)
 HISTOGRAM_BINS = 10
 _BARS = " ▁▂▃▄▅▆▇█"
-_RECORDED = ("distance_frac", "distance", "success", "fall", "timeout", "nonfinite")
+_RECORDED = ("distance_frac", "distance", "success", "fall", "fall_pit", "timeout",
+             "nonfinite")
 
 
 class CheckpointError(ValueError):
@@ -179,6 +180,7 @@ class Trials:
     distance: np.ndarray  # m
     success: np.ndarray  # bool, reached the end of the path
     fall: np.ndarray  # bool
+    fall_pit: np.ndarray  # bool, a fall with a sole in a pit (off the path, into a gap)
     timeout: np.ndarray  # bool
     nonfinite: np.ndarray  # bool, the simulation diverged
     steps: np.ndarray  # int, control steps the episode lasted
@@ -280,7 +282,8 @@ class Evaluator:
         n_rec = poses.shape[1]
         return Trials(
             distance_frac=out["distance_frac"], distance=out["distance"],
-            success=out["success"] > 0, fall=out["fall"] > 0, timeout=out["timeout"] > 0,
+            success=out["success"] > 0, fall=out["fall"] > 0, fall_pit=out["fall_pit"] > 0,
+            timeout=out["timeout"] > 0,
             nonfinite=out["nonfinite"] > 0, steps=steps, variant=np.asarray(variant),
             poses=np.swapaxes(np.asarray(poses), 0, 1),
             frames=steps[:n_rec] // RECORD_STRIDE + 1)
@@ -317,6 +320,7 @@ def summarize(trials: Trials) -> dict:
         "distance_pct_std": std,
         "success_rate": float(np.mean(trials.success)),
         "fall_rate": float(np.mean(trials.fall)),
+        "fall_pit_rate": float(np.mean(trials.fall_pit)),
         "timeout_rate": float(np.mean(trials.timeout)),
         "nonfinite_rate": float(np.mean(trials.nonfinite)),
         "distance_m": float(np.mean(trials.distance)),
@@ -353,6 +357,7 @@ def format_summary(result: dict) -> str:
         head,
         f"distance: {result['distance_pct']:.1f}% of the path (95% CI {lo:.1f}-{hi:.1f}%)",
         f"success: {100 * result['success_rate']:.1f}%   fall: {100 * result['fall_rate']:.1f}%"
+        f" ({100 * result.get('fall_pit_rate', 0.0):.1f}% into a pit or off the path)"
         f"   timeout: {100 * result['timeout_rate']:.1f}%",
         f"histogram: {result['histogram_text']}  ({' '.join(map(str, result['histogram']))})",
     ])

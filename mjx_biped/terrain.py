@@ -77,6 +77,9 @@ SPEC_LEVELS = 10  # d1..d10 span the SPEC end values
 
 CELL = 0.02  # m, sample spacing of the heightfield
 PIT_DEPTH = -1.0  # m, height where there is nothing to stand on
+# No walking surface lies below base level 0 (down flights stop there), so a sole this far
+# under it is in a pit: off the flat path, in a gap, between stepping stones.
+IN_PIT_BELOW = -0.1  # m
 # Envelope of every kind at d1..d12: eight stones at d12 per run need up to 18.5 m (train) and
 # 59.1 m (eval) of length; the flat path's surface reaches up to 3.9 m (train) / 4.1 m (eval)
 # sideways of the start. Train: 951 x 421 samples (1.6 MB float32), so a 10 x 16 grid is 256 MB.

@@ -562,6 +562,7 @@ def report_row(step: int, episode: dict, levels: dict | None, ev: dict | None,
         row["eval/distance_pct_ci95"] = ev["distance_pct_ci95"]
         row["eval/success_rate"] = ev["success_rate"]
         row["eval/fall_rate"] = ev["fall_rate"]
+        row["eval/fall_pit_rate"] = ev.get("fall_pit_rate", 0.0)
         row["eval/trials"] = ev["trials"]
         row["eval/seconds"] = round(ev["seconds"], 3)
     return row

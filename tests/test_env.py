@@ -160,6 +160,20 @@ def test_fall_on_tilt(env, start, rollout, rpy, falls: bool) -> None:
     assert r["metrics"]["nonfinite"] == 0.0
 
 
+def test_fall_into_a_pit_is_told_from_a_fall_on_the_surface(env, start, rollout) -> None:
+    on_surface = _one_step(rollout, start, _airborne(env, start, (1.0, 0.0, 0.0)))
+    assert on_surface["metrics"]["fall"] == 1.0 and on_surface["metrics"]["fall_pit"] == 0.0
+    # The same tipped robot beside the path, its soles half a metre down in the pit.
+    qpos = _airborne(env, start, (1.0, 0.0, 0.0))
+    side = next(dy for dy in (1.5, -1.5, 2.0, -2.0)
+                if env.grid.height_at(qpos[0], qpos[1] + dy) == terrain.PIT_DEPTH)
+    qpos[1] += side
+    qpos[2] -= 0.5
+    assert sole_bottoms(env.mj_model, qpos, env.robot.sole_geoms).max() < terrain.IN_PIT_BELOW
+    in_pit = _one_step(rollout, start, qpos)
+    assert in_pit["metrics"]["fall"] == 1.0 and in_pit["metrics"]["fall_pit"] == 1.0
+
+
 def test_timeout_ends_the_episode(env, start, rollout) -> None:
     s = with_env_info(start, steps=jnp.int32(env.cfg.episode_steps - 1))
     _, rec = rollout(s, n=1)

@@ -73,14 +73,15 @@ def test_summary_numbers() -> None:
     fracs = np.array([0.0, 0.5, 1.0, 0.25])
     trials = evaluation.Trials(
         distance_frac=fracs, distance=fracs * 20, success=np.array([0, 0, 1, 0], bool),
-        fall=np.array([1, 1, 0, 0], bool), timeout=np.array([0, 0, 0, 1], bool),
-        nonfinite=np.zeros(4, bool), steps=np.array([10, 20, 30, 40]), variant=np.zeros(4, int),
+        fall=np.array([1, 1, 0, 0], bool), fall_pit=np.array([0, 1, 0, 0], bool),
+        timeout=np.array([0, 0, 0, 1], bool), nonfinite=np.zeros(4, bool), steps=np.array([10, 20, 30, 40]), variant=np.zeros(4, int),
         poses=np.zeros((3, 2, 19)), frames=np.ones(3, int))
     s = evaluation.summarize(trials)
     assert s["distance_pct"] == pytest.approx(43.75)
     half = 1.96 * np.std(100 * fracs, ddof=1) / 2
     assert s["distance_pct_ci95"] == pytest.approx([43.75 - half, 43.75 + half])
     assert (s["success_rate"], s["fall_rate"], s["timeout_rate"]) == (0.25, 0.5, 0.25)
+    assert s["fall_pit_rate"] == 0.25
     assert s["histogram"] == [1, 0, 1, 0, 0, 1, 0, 0, 0, 1]
     assert s["histogram_text"] == "0% |█ █  █   █| 100%"
     assert s["distance_m"] == pytest.approx(8.75)
