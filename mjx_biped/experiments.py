@@ -25,7 +25,8 @@ trial) so `python eval.py policies/<terrain>` works on a fresh clone, and rewrit
 between the README's policy markers from every policies/*/policy.json.
 
 A run that exists is resumed (a run stopped by its time budget continues), one that is
-complete is not trained again, and an evaluation whose record matches the run's latest
+complete is not trained again, one without a finished checkpoint (its call died before the
+first) is moved aside to <preset>-s<seed>.unfinished-<time>/ and started afresh, and an evaluation whose record matches the run's latest
 checkpoint is not repeated.
 """
 
@@ -39,6 +40,7 @@ import pathlib
 import shutil
 import subprocess
 import sys
+import time
 from typing import Any, Callable
 
 import numpy as np
@@ -211,6 +213,8 @@ def config_conflicts(layout: Layout, kind: str, preset: str, seed: int, override
     config_file = training.RunDir(run_dir).config
     if not config_file.exists() or not (overrides or num_envs is not None):
         return []
+    if not training._finished_steps(run_dir / "checkpoints"):
+        return []  # nothing to resume: train_run starts it afresh with these settings
     try:
         saved = training.load_config(config_file)
     except training.CheckpointError as e:  # an unreadable run cannot be resumed either
@@ -231,6 +235,13 @@ def train_run(layout: Layout, kind: str, preset: str, seed: int, overrides: list
     from mjx_biped import training
 
     run_dir = layout.run(kind, preset, seed)
+    if run_dir.exists() and not training._finished_steps(run_dir / "checkpoints"):
+        # An earlier call stopped before its first checkpoint (a crash, a lost machine):
+        # nothing to resume, so start afresh, keeping its files (its log says why) aside.
+        aside = run_dir.with_name(f"{run_dir.name}.unfinished-{time.strftime('%Y%m%d-%H%M%S')}")
+        run_dir.rename(aside)
+        say(f"{run_dir}: no finished checkpoint to resume; its files moved to {aside.name}, "
+            "starting the run afresh")
     if run_dir.exists():
         cfg, checkpoint = training.prepare_run(run_dir, None, resume=True, timesteps=timesteps)
         if checkpoint["step"] >= cfg.ppo.num_timesteps:

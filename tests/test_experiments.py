@@ -9,6 +9,8 @@ import pathlib
 
 import pytest
 
+from conftest import fake_checkpoint
+
 from mjx_biped import experiments, presets, terrain
 from mjx_biped.experiments import PAPER, TABLES, Row
 
@@ -109,6 +111,10 @@ def test_an_existing_run_with_other_settings_is_refused(tmp_path: pathlib.Path, 
     run.mkdir(parents=True)
     cfg = training.resolve_config("flat", ["env.depth.enabled=false"], 64, None, 0, "full")
     training.save_config(cfg, training.RunDir(run).config)
+    # Without a finished checkpoint there is nothing to resume: no conflict (it restarts).
+    assert experiments.config_conflicts(layout, "flat", "full", 0, ["ppo.cnn.pool=none"],
+                                        128) == []
+    fake_checkpoint(run / "checkpoints")
     assert experiments.config_conflicts(layout, "flat", "full", 0, [], None) == []
     assert experiments.config_conflicts(layout, "flat", "full", 0,
                                         ["env.depth.enabled=false"], 64) == []
@@ -123,7 +129,7 @@ def test_an_existing_run_with_other_settings_is_refused(tmp_path: pathlib.Path, 
     assert info.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "exists with other settings (ppo.num_envs)" in err[0], err
-    assert sorted(p.name for p in run.iterdir()) == ["config.json"]
+    assert sorted(p.name for p in run.iterdir()) == ["checkpoints", "config.json"]
     # an unreadable config.json: the same one-line refusal, no traceback
     training.RunDir(run).config.write_text("{not json")
     with pytest.raises(SystemExit) as info:
@@ -131,3 +137,28 @@ def test_an_existing_run_with_other_settings_is_refused(tmp_path: pathlib.Path, 
                           "ppo.num_envs=128"])
     err = capsys.readouterr().err.strip().splitlines()
     assert info.value.code == 2 and len(err) == 1 and "cannot resume" in err[0], err
+
+
+def test_a_run_without_a_finished_checkpoint_starts_afresh(tmp_path: pathlib.Path,
+                                                           monkeypatch) -> None:
+    """A call that died before its first checkpoint left config.json and logs: the next
+    call moves them aside and trains the run anew with the settings it asks for."""
+    from mjx_biped import training
+
+    layout = experiments.Layout(tmp_path / "r")
+    run = layout.run("flat", "full", 0)
+    run.mkdir(parents=True)
+    old = training.resolve_config("flat", ["env.depth.enabled=false"], 64, None, 0, "full")
+    training.save_config(old, training.RunDir(run).config)
+    calls, said = [], []
+    monkeypatch.setattr(training, "train",
+                        lambda cfg, run_dir, resume, checkpoint, **kw: calls.append(
+                            (cfg, run_dir, resume, checkpoint)))
+    experiments.train_run(layout, "flat", "full", 0, ["env.depth.enabled=false"], None, 128,
+                          None, said.append)
+    (cfg, run_dir, resume, checkpoint), = calls
+    assert run_dir == run and not resume and checkpoint is None
+    assert cfg.ppo.num_envs == 128  # this call's settings, not the abandoned run's
+    aside = [p for p in run.parent.iterdir() if p.name.startswith("full-s0.unfinished-")]
+    assert len(aside) == 1 and (aside[0] / "config.json").exists()
+    assert "starting the run afresh" in said[-1]
