@@ -299,6 +299,12 @@ class PPOConfig:
     # While the robot falls its velocities reach 20-30 running stds (RESULTS.md, the
     # adaptive-KL section), where a small weight change moves the output far.
     obs_clip: float = 0.0
+    # Added in quadrature to every running std of the state normaliser (m, rad, ... as the
+    # dimension's own unit): std = sqrt(var + floor^2), Brax's normalize_observations_std_eps
+    # = floor^2. A dimension nearly constant while the normaliser learns it (the path
+    # command's offsets while the guide holds the robot on the centreline: 5 mm) otherwise
+    # turns millimetres into tens of stds later (RESULTS.md, the path command on the CPU).
+    obs_std_floor: float = 0.0
     policy_hidden: tuple[int, ...] = (256, 256, 128)
     value_hidden: tuple[int, ...] = (256, 256, 128)
     activation: str = "swish"  # a name in brax.training.networks.ACTIVATION

@@ -182,6 +182,8 @@ def validate(cfg: TrainConfig) -> TrainConfig:
             check(getattr(p, key))
         except ValueError as e:
             raise UsageError(f"ppo.{key}: {e}") from None
+    if not (p.obs_std_floor >= 0 and math.isfinite(p.obs_std_floor)):
+        raise UsageError(f"ppo.obs_std_floor: must be >= 0 (0 = off), got {p.obs_std_floor}")
     try:
         networks.check_cnn(p.cnn)  # its messages name the ppo.cnn keys themselves
     except ValueError as e:
@@ -1041,6 +1043,7 @@ class _Run:
                     batch_size=p.batch_size, num_minibatches=p.num_minibatches,
                     num_updates_per_batch=p.num_updates_per_batch,
                     normalize_observations=p.normalize_observations,
+                    normalize_observations_std_eps=p.obs_std_floor ** 2,
                     reward_scaling=p.reward_scaling, clipping_epsilon=p.clipping_epsilon,
                     gae_lambda=p.gae_lambda, max_grad_norm=p.max_grad_norm,
                     network_factory=networks.network_factory(p),

@@ -294,6 +294,34 @@ def test_learning_rate_schedule_reaches_brax_ppo(tmp_path: pathlib.Path,
             training.resolve_config("flat", [bad], on_cpu=True)
 
 
+def test_obs_std_floor_reaches_brax_ppo(tmp_path: pathlib.Path,
+                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    """ppo.obs_std_floor arrives as Brax's normalize_observations_std_eps (its square), and
+    the normaliser then floors a constant dimension's std at it."""
+    from brax.training.agents.ppo import train as brax_ppo
+
+    seen: list[dict] = []
+
+    def fake_train(**kwargs):
+        seen.append(kwargs)
+        raise _Captured
+
+    monkeypatch.setattr(brax_ppo, "train", fake_train)
+    for overrides, eps in (([], 0.0), (["ppo.obs_std_floor=0.05"], 0.0025)):
+        cfg = training.resolve_config("flat", TINY + overrides, timesteps=TIMESTEPS, on_cpu=True)
+        with pytest.raises(_Captured):
+            training.train(cfg, tmp_path / f"run{len(seen)}")
+        assert seen[-1]["normalize_observations_std_eps"] == pytest.approx(eps)
+    state = running_statistics.init_state({"state": specs.Array((2,), jnp.float32)},
+                                          std_eps=0.0025)
+    batch = {"state": jnp.stack([jnp.zeros(64), jnp.linspace(-1.0, 1.0, 64)], axis=-1)}
+    std = running_statistics.update(state, batch).std["state"]
+    assert float(std[0]) == pytest.approx(0.05, rel=1e-4)  # constant: the floor, not 1e-6
+    for bad in ("-0.1", "nan"):
+        with pytest.raises(training.UsageError, match="ppo.obs_std_floor: must be >= 0"):
+            training.resolve_config("flat", [f"ppo.obs_std_floor={bad}"], on_cpu=True)
+
+
 def test_network_factory_state_mlp_and_pixel_cnn() -> None:
     """An MLP on the normalised state; with a "pixels/" key, a CNN on it beside the state."""
     factory = networks.network_factory(PPOConfig(policy_hidden=(8,), value_hidden=(8,)))
