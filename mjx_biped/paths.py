@@ -38,18 +38,29 @@ def project(path: jax.Array, cum: jax.Array, xy: jax.Array) -> tuple[jax.Array, 
 
 
 def point_at(path: jax.Array, cum: jax.Array, s: jax.Array) -> jax.Array:
-    """The point(s) of a polyline at arc length(s) `s` (...,), clamped to its two ends.
+    """The point(s) of a polyline at arc length(s) `s` (...,): (..., 2).
 
     path: (P, 2) points (padding repeats the last point); cum: (P,) arc length at each point.
-    Returns (..., 2).
+    Before the start it is the start. Past the end the line goes on along its last segment:
+    the path command's points ahead then look, near the end, like anywhere else on a
+    straight (every path ends in a straight run-out), instead of collapsing onto the end
+    point, states that only ever precede a success and that PPO's value never learns
+    (RESULTS.md, the path command on the CPU).
     """
-    s = jnp.clip(s, 0.0, cum[-1])
+    length = cum[-1]
+    s = jnp.maximum(s, 0.0)
+    inside = jnp.minimum(s, length)
     # The segment holding s: the last point with cum <= s (padding segments have zero length
     # and are never chosen before the end, where both ends coincide).
-    i = jnp.clip(jnp.searchsorted(cum, s, side="right") - 1, 0, cum.shape[0] - 2)
+    i = jnp.clip(jnp.searchsorted(cum, inside, side="right") - 1, 0, cum.shape[0] - 2)
     span = cum[i + 1] - cum[i]
-    t = jnp.where(span > 1e-9, (s - cum[i]) / jnp.where(span > 1e-9, span, 1.0), 0.0)
-    return path[i] + t[..., None] * (path[i + 1] - path[i])
+    t = jnp.where(span > 1e-9, (inside - cum[i]) / jnp.where(span > 1e-9, span, 1.0), 0.0)
+    point = path[i] + t[..., None] * (path[i + 1] - path[i])
+    seg = path[1:] - path[:-1]
+    seg_len = jnp.sqrt(jnp.sum(seg**2, axis=-1))
+    last = seg.shape[0] - 1 - jnp.argmax(seg_len[::-1] > 1e-9)  # the last real segment
+    direction = seg[last] / jnp.maximum(seg_len[last], 1e-9)
+    return point + (s - inside)[..., None] * direction
 
 
 def ground_height(heights: jax.Array, cell: float, origin: jax.Array, xy: jax.Array) -> jax.Array:

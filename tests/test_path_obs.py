@@ -30,7 +30,7 @@ L_CUM = jnp.array([0.0, 1.0, 2.0, 2.0, 2.0])
     (0.0, (0.0, 0.0)), (0.25, (0.25, 0.0)), (1.0, (1.0, 0.0)), (1.5, (1.0, 0.5)),
     (2.0, (1.0, 1.0)),
     (-0.3, (0.0, 0.0)),  # before the start: clamped
-    (7.0, (1.0, 1.0)),  # past the end: the end, not the padding's continuation
+    (7.0, (1.0, 6.0)),  # past the end: on along the last real segment (+y), not the padding
 ])
 def test_point_at_walks_the_polyline(s: float, point: tuple[float, float]) -> None:
     np.testing.assert_allclose(paths.point_at(L_PATH, L_CUM, jnp.float32(s)), point, atol=1e-6)
@@ -38,7 +38,14 @@ def test_point_at_walks_the_polyline(s: float, point: tuple[float, float]) -> No
 
 def test_point_at_takes_a_batch_of_distances() -> None:
     got = paths.point_at(L_PATH, L_CUM, jnp.array([0.5, 1.25, 3.0]))
-    np.testing.assert_allclose(got, [[0.5, 0.0], [1.0, 0.25], [1.0, 1.0]], atol=1e-6)
+    np.testing.assert_allclose(got, [[0.5, 0.0], [1.0, 0.25], [1.0, 2.0]], atol=1e-6)
+
+
+def test_path_ahead_does_not_collapse_at_the_end() -> None:
+    """At the end of the L, heading +y, the points ahead stay 0.5 and 1 m ahead."""
+    got = sensing.path_ahead(L_PATH, L_CUM, jnp.float32(2.0), jnp.array([1.0, 1.0]),
+                             jnp.float32(np.pi / 2), jnp.array([0.0, 0.5, 1.0]))
+    np.testing.assert_allclose(got, [0.0, 0.0, 0.5, 0.0, 1.0, 0.0], atol=1e-6)
 
 
 def test_path_ahead_is_in_the_heading_frame() -> None:
