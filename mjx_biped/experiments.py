@@ -26,8 +26,8 @@ between the README's policy markers from every policies/*/policy.json.
 
 A run that exists is resumed (a run stopped by its time budget continues), one that is
 complete is not trained again, one without a finished checkpoint (its call died before the
-first) is moved aside to <preset>-s<seed>.unfinished-<time>/ and started afresh, and an evaluation whose record matches the run's latest
-checkpoint is not repeated.
+first) is moved aside to <preset>-s<seed>.unfinished-<time>/ and started afresh, and an
+evaluation whose record matches the run's latest checkpoint is not repeated.
 """
 
 from __future__ import annotations
@@ -213,7 +213,7 @@ def config_conflicts(layout: Layout, kind: str, preset: str, seed: int, override
     config_file = training.RunDir(run_dir).config
     if not config_file.exists() or not (overrides or num_envs is not None):
         return []
-    if not training._finished_steps(run_dir / "checkpoints"):
+    if not training.has_finished_checkpoint(run_dir):
         return []  # nothing to resume: train_run starts it afresh with these settings
     try:
         saved = training.load_config(config_file)
@@ -235,7 +235,7 @@ def train_run(layout: Layout, kind: str, preset: str, seed: int, overrides: list
     from mjx_biped import training
 
     run_dir = layout.run(kind, preset, seed)
-    if run_dir.exists() and not training._finished_steps(run_dir / "checkpoints"):
+    if run_dir.exists() and not training.has_finished_checkpoint(run_dir):
         # An earlier call stopped before its first checkpoint (a crash, a lost machine):
         # nothing to resume, so start afresh, keeping its files (its log says why) aside.
         aside = run_dir.with_name(f"{run_dir.name}.unfinished-{time.strftime('%Y%m%d-%H%M%S')}")

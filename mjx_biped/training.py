@@ -416,6 +416,11 @@ def _finished_steps(directory: pathlib.Path) -> list[int]:
     return sorted(steps)
 
 
+def has_finished_checkpoint(run_dir: str | pathlib.Path) -> bool:
+    """Whether a run directory holds at least one finished checkpoint (something to resume)."""
+    return bool(_finished_steps(pathlib.Path(run_dir) / "checkpoints"))
+
+
 def read_checkpoint(path: str | pathlib.Path) -> tuple[dict, dict, dict]:
     """(params state dict, levels, metadata) of the checkpoint at `path` (see find_checkpoint)."""
     import orbax.checkpoint as ocp

@@ -17,7 +17,8 @@ from mjx_biped import terrain  # noqa: E402
 
 def test_straight_corridors_have_no_ceiling() -> None:
     grid = terrain.build_grid("stairs", 1, 2, 0, layout="eval", levels=[10])
-    assert [blind_ceiling.straight_line_pct(grid, 0, v) for v in range(2)] == pytest.approx([100.0, 100.0])
+    pct = [blind_ceiling.straight_line_pct(grid, 0, v) for v in range(2)]
+    assert pct == pytest.approx([100.0, 100.0])
 
 
 def test_flat_d10_stops_a_straight_walker_at_the_first_bend() -> None:

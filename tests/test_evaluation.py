@@ -74,7 +74,8 @@ def test_summary_numbers() -> None:
     trials = evaluation.Trials(
         distance_frac=fracs, distance=fracs * 20, success=np.array([0, 0, 1, 0], bool),
         fall=np.array([1, 1, 0, 0], bool), fall_pit=np.array([0, 1, 0, 0], bool),
-        timeout=np.array([0, 0, 0, 1], bool), nonfinite=np.zeros(4, bool), steps=np.array([10, 20, 30, 40]), variant=np.zeros(4, int),
+        timeout=np.array([0, 0, 0, 1], bool), nonfinite=np.zeros(4, bool),
+        steps=np.array([10, 20, 30, 40]), variant=np.zeros(4, int),
         poses=np.zeros((3, 2, 19)), frames=np.ones(3, int))
     s = evaluation.summarize(trials)
     assert s["distance_pct"] == pytest.approx(43.75)
