@@ -140,8 +140,8 @@ class PathObsConfig:
 
     The paper's robot learns where the path goes from its depth image; without the camera
     (the CPU profile, blind GPU runs) the state says nothing of it, and a robot walking
-    perfectly straight leaves the flat d10 path at its first bend, 11-12% of the evaluation
-    distance. With lookahead distances set, the state gains the centreline point that far
+    perfectly straight leaves the flat d10 path at its first bend, 10.5% of the evaluation
+    distance (benchmarks/blind_ceiling.py). With lookahead distances set, the state gains the centreline point that far
     past the robot's progress, (x, y) in the heading frame, per distance. () = off: the
     paper's 51 numbers.
     """
@@ -302,7 +302,7 @@ class PPOConfig:
     # Added in quadrature to every running std of the state normaliser (m, rad, ... as the
     # dimension's own unit): std = sqrt(var + floor^2), Brax's normalize_observations_std_eps
     # = floor^2. A dimension nearly constant while the normaliser learns it (the path
-    # command's offsets while the guide holds the robot on the centreline: 5 mm) otherwise
+    # command's offsets while the guide holds the robot on the centreline) otherwise
     # turns millimetres into tens of stds later (RESULTS.md, the path command on the CPU).
     obs_std_floor: float = 0.0
     policy_hidden: tuple[int, ...] = (256, 256, 128)

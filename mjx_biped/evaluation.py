@@ -357,7 +357,7 @@ def format_summary(result: dict) -> str:
         head,
         f"distance: {result['distance_pct']:.1f}% of the path (95% CI {lo:.1f}-{hi:.1f}%)",
         f"success: {100 * result['success_rate']:.1f}%   fall: {100 * result['fall_rate']:.1f}%"
-        f" ({100 * result.get('fall_pit_rate', 0.0):.1f}% into a pit or off the path)"
+        f" ({100 * result['fall_pit_rate']:.1f}% into a pit or off the path)"
         f"   timeout: {100 * result['timeout_rate']:.1f}%",
         f"histogram: {result['histogram_text']}  ({' '.join(map(str, result['histogram']))})",
     ])

@@ -127,7 +127,7 @@ def path_ahead(path: jax.Array, cum: jax.Array, progress: jax.Array, base_xy: ja
 
     Not part of the paper's state: the paper's robot sees where a path bends in its depth
     image, a blind one cannot (on the flat d10 path a robot walking perfectly straight
-    leaves it at 11-12% of the evaluation distance). At lookahead 0 it is the nearest
+    leaves it at 10.5% of the evaluation distance: benchmarks/blind_ceiling.py). At lookahead 0 it is the nearest
     centreline point: the lateral offset, and the heading error once the path bends.
     """
     pts = point_at(path, cum, progress + lookahead)  # (K, 2) world

@@ -78,7 +78,7 @@ CPU_PROFILE: tuple[str, ...] = (
     "eval_variants=4",
     "env.terrain.n_variants=4",
     # Blind, the robot cannot see where the flat path bends (walking straight it leaves the
-    # d10 path at 11-12% of the evaluation distance): the path command stands in for what
+    # d10 path at 10.5% of the evaluation distance, blind_ceiling.py): the path command stands in for what
     # the depth image would show. Set env.path_obs.lookahead=() for the paper's 51 numbers.
     "env.path_obs.lookahead=(0.0,0.5,1.0)",
 )
@@ -569,7 +569,7 @@ def report_row(step: int, episode: dict, levels: dict | None, ev: dict | None,
         row["eval/distance_pct_ci95"] = ev["distance_pct_ci95"]
         row["eval/success_rate"] = ev["success_rate"]
         row["eval/fall_rate"] = ev["fall_rate"]
-        row["eval/fall_pit_rate"] = ev.get("fall_pit_rate", 0.0)
+        row["eval/fall_pit_rate"] = ev["fall_pit_rate"]
         row["eval/trials"] = ev["trials"]
         row["eval/seconds"] = round(ev["seconds"], 3)
     return row
