@@ -41,6 +41,7 @@ import dataclasses
 import datetime
 import hashlib
 import json
+import logging
 import math
 import os
 import pathlib
@@ -334,9 +335,24 @@ def read_metrics(path: pathlib.Path) -> list[dict]:
 # Checkpoints (orbax: each step is written to a temporary directory, then renamed).
 
 
+class _ReadOnlyNotice(logging.Filter):
+    """Drops orbax's "Given directory is read only" warning.
+
+    Orbax logs it whenever a manager is opened with read_only=True, which is how every
+    checkpoint is read here (eval.py, --resume): users took it for a permissions problem.
+    """
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not str(record.msg).startswith("Given directory is read only")
+
+
+_READ_ONLY_NOTICE = _ReadOnlyNotice()
+
+
 def _manager(directory: pathlib.Path, read_only: bool = False) -> Any:
     import orbax.checkpoint as ocp
 
+    logging.getLogger("absl").addFilter(_READ_ONLY_NOTICE)  # a no-op when already there
     extra = {}
     if jax.process_count() > 1:  # one process writes (or reads) alone: no cross-process barriers
         me = jax.process_index()

@@ -522,3 +522,12 @@ def test_experiments_evaluate_and_report_a_finished_run(run: dict, tmp_path: pat
     assert f"| flat | {rec['distance_pct']:.1f} (" in text and "(policies/flat/walk.png)" in text
     assert experiments.export_policy(layout, "flat", 0, policies, said.append)  # replaces
     assert len(list(policies.iterdir())) == 1
+
+
+def test_reading_a_checkpoint_logs_no_read_only_warning(caplog):
+    """Orbax warns "Given directory is read only" on every read-only open; we drop it."""
+    committed = pathlib.Path(__file__).parent.parent / "benchmarks/policies/flat_cpu_path_command"
+    with caplog.at_level("WARNING"):
+        _, levels, meta = training.read_checkpoint(committed)
+    assert meta["step"] == 3_865_600 and "guide" in levels
+    assert not [r for r in caplog.records if "read only" in r.getMessage()]
