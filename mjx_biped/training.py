@@ -360,6 +360,8 @@ def _manager(directory: pathlib.Path, read_only: bool = False) -> Any:
             primary_host=me, active_processes={me})
     options = ocp.CheckpointManagerOptions(
         max_to_keep=None, create=not read_only, read_only=read_only,
+        # orbax warns when read_only meets its default save interval of 1
+        save_interval_steps=0 if read_only else 1,
         enable_async_checkpointing=False, cleanup_tmp_directories=not read_only,
         step_format_fixed_length=12, **extra)
     return ocp.CheckpointManager(directory.absolute(), options=options,

@@ -525,9 +525,11 @@ def test_experiments_evaluate_and_report_a_finished_run(run: dict, tmp_path: pat
 
 
 def test_reading_a_checkpoint_logs_no_read_only_warning(caplog):
-    """Orbax warns "Given directory is read only" on every read-only open; we drop it."""
+    """Orbax warns on every read-only open (that the directory is read only, or that it
+    changed an option): our reads give it nothing to warn of, or drop the notice."""
     committed = pathlib.Path(__file__).parent.parent / "benchmarks/policies/flat_cpu_path_command"
     with caplog.at_level("WARNING"):
         _, levels, meta = training.read_checkpoint(committed)
     assert meta["step"] == 3_865_600 and "guide" in levels
-    assert not [r for r in caplog.records if "read only" in r.getMessage()]
+    assert not [r for r in caplog.records if "read only" in r.getMessage()
+                or "read_only" in r.getMessage()]
