@@ -84,6 +84,15 @@ CPU_PROFILE: tuple[str, ...] = (
     "env.path_obs.lookahead=(0.0,0.5,1.0)",
 )
 
+# A CNN the CPU can train with the depth camera on: one 8x8 convolution at stride 8 (8
+# filters), flattened so that where something is in the image stays visible. On 2 CPU cores
+# (benchmarks/RESULTS.md, "the depth image at the path's end") a 32-env depth run with it
+# gave its first 30,720-step report in 6.6 minutes (compile included) and then trained at
+# about 210 env steps/s with another run on the cores; with the default CNN one gave no
+# report in 42 minutes (the PPO update's two CNNs, not the simulator, are the cost there).
+CPU_DEPTH_CNN: tuple[str, ...] = (
+    "ppo.cnn.channels=(8,)", "ppo.cnn.kernels=(8,)", "ppo.cnn.strides=(8,)", "ppo.cnn.pool=none")
+
 # Curriculum presets (the paper's ablations) by name: presets.py.
 ABLATIONS: tuple[str, ...] = presets.ABLATIONS
 
@@ -129,6 +138,22 @@ def resolve_config(terrain_kind: str, overrides: list[str] | tuple[str, ...] = (
         raise UsageError(str(e)) from None
     validate(cfg)
     return cfg
+
+
+def _quoted(overrides: tuple[str, ...]) -> str:
+    """Overrides as a shell would need them typed (a tuple's parentheses in quotes)."""
+    return " ".join(f'"{o}"' if "(" in o else o for o in overrides)
+
+
+def cpu_depth_notice(cfg: TrainConfig, on_cpu: bool) -> str | None:
+    """A one-line note for a CPU run with the depth camera on and the default CNN (far
+    slower there than CPU_DEPTH_CNN); None otherwise."""
+    if not (on_cpu and cfg.env.depth.enabled and cfg.ppo.cnn == config_lib.CNNConfig()):
+        return None
+    quoted = _quoted(CPU_DEPTH_CNN)
+    return ("note: the depth camera is on with the default CNN, whose PPO update is slow on "
+            "a CPU (on 2 cores a 32-env run gave no 30,720-step report in 42 min; a one-layer "
+            f"CNN gave it in 6.6: benchmarks/RESULTS.md); to use that one: {quoted}")
 
 
 def validate(cfg: TrainConfig) -> TrainConfig:
@@ -1152,7 +1177,9 @@ CPU and GPU:
   100M steps). Without one (jax backend "cpu") a small profile is applied first:
     {cpu}
   It trains in minutes on a laptop, without the depth camera (it will not learn to walk
-  over terrain: that takes the GPU run).
+  over terrain: that takes the GPU run). With env.depth.enabled=true on a CPU, a one-layer
+  CNN trains far faster than the default one (benchmarks/RESULTS.md):
+    {cpu_cnn}
 
 run directory (default runs/<terrain>-<timestamp>):
   config.json, checkpoints/<step>/ (orbax), metrics.jsonl, tb/ (TensorBoard), curve.png.
@@ -1177,7 +1204,7 @@ def build_parser(prog: str = "train.py") -> Any:
     parser = evaluation.argument_parser(
         prog=prog, formatter_class=argparse.RawDescriptionHelpFormatter,
         description="Train one biped walking policy with Brax PPO on MuJoCo MJX.",
-        epilog=HELP_EPILOG.format(cpu=" ".join(CPU_PROFILE)))
+        epilog=HELP_EPILOG.format(cpu=_quoted(CPU_PROFILE), cpu_cnn=_quoted(CPU_DEPTH_CNN)))
     parser.add_argument("--terrain", choices=terrain.TERRAINS, default=None,
                         help="terrain type to train on (required for a new run)")
     parser.add_argument("--num-envs", type=int, default=None,
@@ -1319,6 +1346,9 @@ def main(argv: list[str] | None = None, prog: str = "train.py") -> int:
                 print(f"no accelerator (jax backend: cpu): small CPU configuration "
                       f"({cfg.ppo.num_envs} envs, {cfg.ppo.num_timesteps:,} steps); "
                       "see --help to change it", file=sys.stderr, flush=True)
+                notice = cpu_depth_notice(cfg, on_cpu)
+                if notice:
+                    print(notice, file=sys.stderr, flush=True)
     except UsageError as e:
         parser.error(str(e))
     if args.time_budget is not None:  # a per-call limit: it may differ on every --resume

@@ -156,7 +156,8 @@ def test_help_explains_the_options(capsys) -> None:
     out = capsys.readouterr().out
     for word in ("--terrain", "--num-envs", "--timesteps", "--seed", "--run-dir", "--resume",
                  "--ablation", "--time-budget", "--set", "key=value", "ppo.num_envs=32",
-                 "Brax PPO cannot"):
+                 "Brax PPO cannot", '"env.path_obs.lookahead=(0.0,0.5,1.0)"',
+                 '"ppo.cnn.channels=(8,)"'):  # tuples quoted, as a shell needs them
         assert word in out, word
     with pytest.raises(SystemExit):
         evaluation.main(["--help"])

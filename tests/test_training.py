@@ -260,6 +260,25 @@ def test_resolve_config_layers() -> None:
         training.resolve_config("flat", num_envs=48, on_cpu=True)  # 32 * 8 = 256 % 48
 
 
+def test_cpu_depth_notice_names_a_cnn_that_parses() -> None:
+    """Depth on a CPU with the default CNN gets a one-line note whose overrides, typed as it
+    prints them, give the one-layer CNN (and then no note); no note otherwise."""
+    import shlex
+
+    depth = training.resolve_config("flat", ["env.depth.enabled=true"], on_cpu=True)
+    notice = training.cpu_depth_notice(depth, on_cpu=True)
+    assert notice is not None and "\n" not in notice
+    assert training.cpu_depth_notice(depth, on_cpu=False) is None
+    blind = training.resolve_config("flat", on_cpu=True)  # the CPU profile: depth off
+    assert training.cpu_depth_notice(blind, on_cpu=True) is None
+    typed = shlex.split(notice.split(": ")[-1])
+    assert typed == list(training.CPU_DEPTH_CNN)
+    small = training.resolve_config("flat", ["env.depth.enabled=true", *typed], on_cpu=True)
+    assert small.ppo.cnn == config_lib.CNNConfig(channels=(8,), kernels=(8,), strides=(8,),
+                                                 pool="none")
+    assert training.cpu_depth_notice(small, on_cpu=True) is None
+
+
 class _Captured(Exception):
     pass
 
