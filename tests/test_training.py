@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import os
 import pathlib
+import shlex
 import signal
 import struct
 import subprocess
@@ -263,8 +264,6 @@ def test_resolve_config_layers() -> None:
 def test_cpu_depth_notice_names_a_cnn_that_parses() -> None:
     """Depth on a CPU with the default CNN gets a one-line note whose overrides, typed as it
     prints them, give the one-layer CNN (and then no note); no note otherwise."""
-    import shlex
-
     depth = training.resolve_config("flat", ["env.depth.enabled=true"], on_cpu=True)
     notice = training.cpu_depth_notice(depth, on_cpu=True)
     assert notice is not None and "\n" not in notice
