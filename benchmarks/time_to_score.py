@@ -43,8 +43,8 @@ def first_hit(rows: list[dict], target: float) -> dict | None:
 
 def epoch_seconds(rows: list[dict]) -> list[float]:
     """Wall-clock of each training epoch (its evaluation included), the first counted from
-    the start of training. (The step-0 line is written when the first epoch ends, so its
-    wall_s is no start mark.)"""
+    the start of training. (Older runs wrote the step-0 line's wall_s when the first
+    epoch ended, so it is not used as the start mark.)"""
     walls = [0.0] + [r["wall_s"] for r in rows if r["step"] > 0]
     return [b - a for a, b in zip(walls, walls[1:])]
 

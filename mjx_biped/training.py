@@ -927,6 +927,7 @@ class _Run:
             self.pool.submit(self.evaluator.compile,
                              evaluation.brax_policy(self.make_policy, template))
         self.pending: Any = None  # the step-0 evaluation, running in the thread
+        self.start_wall = 0.0  # wall_s when training started (the step-0 line's)
         self.captured: dict[str, np.ndarray] = {}
         self.episode: dict[str, float] = {}
         self.wall0 = float(checkpoint["meta"].get("wall_s", 0.0)) if checkpoint else 0.0
@@ -984,10 +985,13 @@ class _Run:
             else:  # evaluate the initial policy while Brax compiles its training epoch
                 policy = evaluation.brax_policy(self.make_policy, params)
                 self.pending = self.pool.submit(self._evaluate, policy)
+                # Its line is written when the first epoch ends; its wall_s is now, when
+                # training starts, so that a curve against wall-clock starts here.
+                self.start_wall = self._wall()
             self.t_mark = time.perf_counter()
             return
         if self.pending is not None:
-            self._report(0, {}, None, self.pending.result(), 0.0)
+            self._report(0, {}, None, self.pending.result(), 0.0, wall=self.start_wall)
             self.pending = None
         ev = self.pool.submit(self._evaluate, evaluation.brax_policy(self.make_policy, params)
                               ).result()
@@ -1023,10 +1027,14 @@ class _Run:
         jax.effects_barrier()  # the host callbacks of the epoch that just ended have run
         return dict(self.captured) if self.captured else None
 
+    def _wall(self) -> float:
+        """Seconds of this run so far, earlier calls (--resume) included."""
+        return self.wall0 + time.perf_counter() - self.t0
+
     def _report(self, step: int, episode: dict, levels: dict | None, ev: dict,
-                sps: float) -> dict:
-        wall = self.wall0 + time.perf_counter() - self.t0
-        row = report_row(step, episode, levels, ev, sps, wall)
+                sps: float, wall: float | None = None) -> dict:
+        """Log one metrics line; `wall` defaults to now."""
+        row = report_row(step, episode, levels, ev, sps, self._wall() if wall is None else wall)
         self.log.add(row)
         self.last_eval = ev
         self.progress.to(step)

@@ -171,6 +171,11 @@ def test_kill_and_resume_continues(run: dict) -> None:
     assert steps == sorted(set(steps)) and steps[-1] == TIMESTEPS
     assert steps[steps.index(last) + 1] == last + PER_EPOCH
     assert max(r["wall_s"] for r in _metrics(d)) >= meta["wall_s"]
+    # The step-0 line (written when the first epoch ends) carries the time training
+    # started: the first report comes at least that epoch's duration (steps / sps) later.
+    first = _metrics(d)[:2]
+    assert first[0]["step"] == 0 and first[1]["step"] == PER_EPOCH
+    assert first[1]["wall_s"] - first[0]["wall_s"] >= 0.99 * PER_EPOCH / first[1]["sps"]
 
     # The checkpoint's curriculum slot holds every env's levels, reported by the wrapper.
     assert meta["curriculum_levels"]["source"] == "captured"
