@@ -19,6 +19,7 @@ eval.py and by training's periodic evaluation; `load_policy(path)` reads a check
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from typing import Any, Callable
@@ -162,10 +163,21 @@ def make_eval_env(kind: str, difficulty: int, config: EnvConfig | None = None,
 
 
 def eval_env_for(cfg: TrainConfig, difficulty: int | None = None) -> BipedEnv:
-    """The evaluation env of a training config (its terrain, physics and eval settings)."""
-    return make_eval_env(cfg.env.terrain.kind,
-                         cfg.eval_difficulty if difficulty is None else difficulty,
-                         cfg.env, n_variants=cfg.eval_variants, time_limit=cfg.eval_time_limit)
+    """The evaluation env of a training config (its terrain, physics and eval settings).
+
+    Equal settings give the same env object (the last few are kept), so that evaluating one
+    run twice at a difficulty, e.g. without and with perturbations, compiles its rollout once
+    (`evaluator_for` is keyed on the env, the rollout on the policy's network).
+    """
+    return _eval_env(cfg.env, cfg.eval_difficulty if difficulty is None else difficulty,
+                     cfg.eval_variants, cfg.eval_time_limit)
+
+
+@functools.lru_cache(maxsize=4)
+def _eval_env(env_cfg: EnvConfig, difficulty: int, n_variants: int,
+              time_limit: float) -> BipedEnv:
+    return make_eval_env(env_cfg.terrain.kind, difficulty, env_cfg, n_variants=n_variants,
+                         time_limit=time_limit)
 
 
 # --------------------------------------------------------------------------------------

@@ -475,14 +475,17 @@ def export_policy(layout: Layout, kind: str, seed: int, policies: pathlib.Path,
     return policy
 
 
+WALK_TRIALS = 3  # trials of the export's walk.png rollout (the picture shows the first)
+
+
 def _walk_picture(folder: pathlib.Path, kind: str, main: dict, say: Callable[[str], None]
                   ) -> None:
-    """walk.png: four moments of the first of three evaluation trials (needs OpenGL)."""
+    """walk.png: four moments of the first of WALK_TRIALS evaluation trials (needs OpenGL)."""
     from mjx_biped import render
 
     policy, cfg = evaluation.load_policy(str(folder))
     env = evaluation.eval_env_for(cfg, main["difficulty"])
-    result = evaluation.evaluate(policy, env, trials=3, difficulty=main["difficulty"],
+    result = evaluation.evaluate(policy, env, trials=WALK_TRIALS, difficulty=main["difficulty"],
                                  seed=main["seed"])
     trials = result["_trials"]
     try:

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
+import functools
 import hashlib
 import json
 import logging
@@ -528,17 +529,26 @@ def params_from_checkpoint(raw: dict, cfg: TrainConfig, meta: dict) -> tuple:
 
 def load_checkpoint_policy(path: str | pathlib.Path) -> tuple[evaluation.Policy, TrainConfig]:
     """The deterministic policy and the TrainConfig stored with a checkpoint."""
-    from brax.training.agents.ppo import networks as ppo_networks
-
     raw, _, meta = read_checkpoint(path)
     try:
         cfg = config_lib.from_dict(TrainConfig, meta["config"])
     except (ValueError, TypeError, KeyError) as e:
         raise CheckpointError(f"checkpoint config is unreadable: {e}") from None
     params = params_from_checkpoint(raw, cfg, meta)
-    net = make_ppo_network(cfg, meta["observation_size"], int(meta["action_size"]))
-    make_policy = ppo_networks.make_inference_fn(net)
-    return evaluation.brax_policy(make_policy, params), cfg
+    size = tuple((k, tuple(v)) for k, v in meta["observation_size"].items())
+    return evaluation.brax_policy(_inference_fn(cfg, size, int(meta["action_size"])),
+                                  params), cfg
+
+
+@functools.lru_cache(maxsize=8)
+def _inference_fn(cfg: TrainConfig, observation_size: tuple, action_size: int) -> Callable:
+    """Brax's make_policy for a config's network, one per (config, sizes): two checkpoints
+    of one run (or of equal configs) then share one apply function, and so one compiled
+    evaluation rollout, which is static on it."""
+    from brax.training.agents.ppo import networks as ppo_networks
+
+    net = make_ppo_network(cfg, dict(observation_size), action_size)
+    return ppo_networks.make_inference_fn(net)
 
 
 # --------------------------------------------------------------------------------------
