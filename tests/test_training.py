@@ -29,8 +29,8 @@ import pytest
 from brax.training.acme import running_statistics, specs
 
 from mjx_biped import config as config_lib
-from mjx_biped import networks, rewards, training
-from mjx_biped.config import PPOConfig, TrainConfig
+from mjx_biped import evaluation, networks, rewards, training
+from mjx_biped.config import CNNConfig, PPOConfig, TrainConfig
 from conftest import subprocess_env
 
 REPO = pathlib.Path(__file__).resolve().parent.parent
@@ -287,15 +287,15 @@ class _Captured(Exception):
     pass
 
 
-def test_learning_rate_schedule_reaches_brax_ppo(tmp_path: pathlib.Path,
-                                                 monkeypatch: pytest.MonkeyPatch) -> None:
-    """ppo.learning_rate_schedule / ppo.desired_kl arrive in Brax's ppo.train as its own
-    values (ADAPTIVE_KL or None), and a bad one is a one-line usage error."""
-    from brax.training.agents.ppo import optimizer as ppo_optimizer
+@pytest.fixture
+def brax_kwargs(monkeypatch: pytest.MonkeyPatch) -> list[dict]:
+    """Brax's ppo.train replaced by one that records its keyword arguments and stops.
+
+    The evaluation rollout's ahead-of-time compile is skipped too: training.train starts it
+    in a thread, which would go on compiling (~30 s of both cores) through the next tests.
+    """
     from brax.training.agents.ppo import train as brax_ppo
 
-    for name, brax_name in training.LR_SCHEDULES.items():
-        ppo_optimizer.LRSchedule(brax_name or "NONE")  # every value is one Brax knows
     seen: list[dict] = []
 
     def fake_train(**kwargs):
@@ -303,6 +303,19 @@ def test_learning_rate_schedule_reaches_brax_ppo(tmp_path: pathlib.Path,
         raise _Captured
 
     monkeypatch.setattr(brax_ppo, "train", fake_train)
+    monkeypatch.setattr(evaluation.Evaluator, "compile", lambda self, policy_fn: None)
+    return seen
+
+
+def test_learning_rate_schedule_reaches_brax_ppo(tmp_path: pathlib.Path,
+                                                 brax_kwargs: list[dict]) -> None:
+    """ppo.learning_rate_schedule / ppo.desired_kl arrive in Brax's ppo.train as its own
+    values (ADAPTIVE_KL or None), and a bad one is a one-line usage error."""
+    from brax.training.agents.ppo import optimizer as ppo_optimizer
+
+    for name, brax_name in training.LR_SCHEDULES.items():
+        ppo_optimizer.LRSchedule(brax_name or "NONE")  # every value is one Brax knows
+    seen = brax_kwargs
     for overrides, expected in (([], (None, 0.01)),
                                 (["ppo.learning_rate_schedule=adaptive_kl", "ppo.desired_kl=0.02"],
                                  ("ADAPTIVE_KL", 0.02))):
@@ -318,18 +331,10 @@ def test_learning_rate_schedule_reaches_brax_ppo(tmp_path: pathlib.Path,
 
 
 def test_obs_std_floor_reaches_brax_ppo(tmp_path: pathlib.Path,
-                                        monkeypatch: pytest.MonkeyPatch) -> None:
+                                        brax_kwargs: list[dict]) -> None:
     """ppo.obs_std_floor arrives as Brax's normalize_observations_std_eps (its square), and
     the normaliser then floors a constant dimension's std at it."""
-    from brax.training.agents.ppo import train as brax_ppo
-
-    seen: list[dict] = []
-
-    def fake_train(**kwargs):
-        seen.append(kwargs)
-        raise _Captured
-
-    monkeypatch.setattr(brax_ppo, "train", fake_train)
+    seen = brax_kwargs
     for overrides, eps in (([], 0.0), (["ppo.obs_std_floor=0.05"], 0.0025)):
         cfg = training.resolve_config("flat", TINY + overrides, timesteps=TIMESTEPS, on_cpu=True)
         with pytest.raises(_Captured):
@@ -461,7 +466,10 @@ def test_obs_clip_bounds_the_normalised_state_the_networks_see() -> None:
 
 def test_bfloat16_networks_compute_in_bfloat16_on_float32_parameters() -> None:
     """Mixed precision: the same float32 parameters, bfloat16 matmuls, float32 out and grads."""
-    small = dict(policy_hidden=(32,), value_hidden=(32,))
+    # A one-layer CNN: the default's bfloat16 convolutions (and their gradients) are
+    # emulated on a CPU and cost ~100 s here; one small layer exercises the same path.
+    small = dict(policy_hidden=(32,), value_hidden=(32,),
+                 cnn=CNNConfig(channels=(4,), kernels=(8,), strides=(8,)))
     shapes = {"state": (51,), "pixels/depth": (48, 48, 1)}
     norm = running_statistics.init_state({"state": specs.Array((51,), jnp.float32)})
     keys = jax.random.split(jax.random.PRNGKey(1), 2)
@@ -485,6 +493,8 @@ def test_bfloat16_networks_compute_in_bfloat16_on_float32_parameters() -> None:
         assert 1e-6 < err < 0.05 * float(jnp.max(jnp.abs(ref))), err
         jaxpr = str(jax.make_jaxpr(lambda q: half.policy_network.apply(norm, q, obs))(p))
         assert "bf16[3,32]" in jaxpr  # the hidden layer runs in bfloat16
+        if "pixels/depth" in size:  # and so does the convolution (48 / stride 8 = 6)
+            assert "bf16[3,6,6,4]" in jaxpr
         v = half.value_network.init(jax.random.PRNGKey(0))
         grads = jax.grad(lambda q: jnp.sum(half.value_network.apply(norm, q, obs)))(v)
         leaves = jax.tree_util.tree_leaves(grads)
@@ -511,12 +521,14 @@ def test_experiments_evaluate_and_report_a_finished_run(run: dict, tmp_path: pat
     assert "complete" in said[-1]
     assert training._finished_steps(layout.run("flat", "full", 0) / "checkpoints") == before
     row = experiments.TABLES["main"][0]
-    rec = experiments.evaluate_row(layout, "flat", row, 0, 2, "test", said.append)
-    assert rec["env_steps"] == TIMESTEPS and rec["trials"] == 2 and rec["preset"] == "full"
+    # As many trials as the export's walk picture runs: it reuses this evaluation's compile.
+    trials = experiments.WALK_TRIALS
+    rec = experiments.evaluate_row(layout, "flat", row, 0, trials, "test", said.append)
+    assert rec["env_steps"] == TIMESTEPS and rec["trials"] == trials and rec["preset"] == "full"
     assert 0.0 <= rec["distance_pct"] <= 100.0 and rec["paper_distance_pct"] == 99.9
     assert layout.curve("flat", "full", 0).stat().st_size > 0
     # the same checkpoint is not evaluated again
-    assert experiments.evaluate_row(layout, "flat", row, 0, 2, "again", said.append) == rec
+    assert experiments.evaluate_row(layout, "flat", row, 0, trials, "again", said.append) == rec
     text = experiments.render_report(experiments.load_records(layout))
     assert f"{rec['distance_pct']:.1f} [" in text and "(99.9)" in text
     # export: a self-contained policy folder that eval.py reads, and the README table
@@ -525,7 +537,7 @@ def test_experiments_evaluate_and_report_a_finished_run(run: dict, tmp_path: pat
     assert "nothing to export" in said[-1]
     policy = experiments.export_policy(layout, "flat", 0, policies, said.append)
     folder = policies / "flat"
-    assert policy["env_steps"] == TIMESTEPS and policy["evaluations"][0]["trials"] == 2
+    assert policy["env_steps"] == TIMESTEPS and policy["evaluations"][0]["trials"] == trials
     raw, _, meta = training.read_checkpoint(run["dir"])
     assert policy["params_digest"] == meta["params_digest"]
     assert training.find_checkpoint(folder)[1] == TIMESTEPS  # only the latest step copied
@@ -534,8 +546,12 @@ def test_experiments_evaluate_and_report_a_finished_run(run: dict, tmp_path: pat
     assert not list(policies.glob(".*"))  # no temporary folders left
     loaded, cfg = training.load_checkpoint_policy(folder)
     assert cfg == training.load_config(folder / "config.json")
+    # one network, one env of a config and difficulty: so one compiled evaluation rollout
+    orig, run_cfg = training.load_checkpoint_policy(run["dir"])
+    assert loaded.apply is orig.apply
+    assert evaluation.eval_env_for(cfg, 10) is evaluation.eval_env_for(run_cfg, 10)
+    assert evaluation.eval_env_for(cfg, 10) is not evaluation.eval_env_for(cfg, 1)
     obs = {"state": jnp.zeros((2, 51 + cfg.env.path_obs.size))}
-    orig, _ = training.load_checkpoint_policy(run["dir"])
     assert np.allclose(loaded(obs, jax.random.PRNGKey(0)), orig(obs, jax.random.PRNGKey(0)))
     readme = tmp_path / "README.md"
     readme.write_text(f"# x\n{experiments.README_BEGIN}\nold\n{experiments.README_END}\ntail\n")
