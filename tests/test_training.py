@@ -466,8 +466,9 @@ def test_obs_clip_bounds_the_normalised_state_the_networks_see() -> None:
 
 def test_bfloat16_networks_compute_in_bfloat16_on_float32_parameters() -> None:
     """Mixed precision: the same float32 parameters, bfloat16 matmuls, float32 out and grads."""
-    # A one-layer CNN: the default's bfloat16 convolutions (and their gradients) are
-    # emulated on a CPU and cost ~100 s here; one small layer exercises the same path.
+    # A one-layer CNN exercises the same bfloat16 convolution path as the default's three
+    # (8 s here against 14 s alone; the 110-135 s this test took in the whole file came from
+    # the compile threads that brax_kwargs now stops leaking).
     small = dict(policy_hidden=(32,), value_hidden=(32,),
                  cnn=CNNConfig(channels=(4,), kernels=(8,), strides=(8,)))
     shapes = {"state": (51,), "pixels/depth": (48, 48, 1)}
