@@ -908,8 +908,6 @@ class _Run:
                  show_progress: bool, say: Callable[[str], None]):
         from concurrent.futures import ThreadPoolExecutor
 
-        from brax.training.agents.ppo import networks as ppo_networks
-
         from mjx_biped.env import make_env
 
         self.cfg, self.run, self.checkpoint, self.say = cfg, run, checkpoint, say
@@ -930,8 +928,7 @@ class _Run:
         self.evaluator = evaluation.Evaluator(evaluation.eval_env_for(cfg), cfg.eval_trials)
         # Our own copy of the network for evaluation: its rollout is compiled in a thread
         # while Brax compiles training, and eval.py's rollout is the very same program.
-        net = make_ppo_network(cfg, self.obs_size, self.env.action_size)
-        self.make_policy = ppo_networks.make_inference_fn(net)
+        self.make_policy = _inference_fn(cfg, tuple(self.obs_size.items()), self.env.action_size)
         if self.plan.remaining_epochs(self.offset) > 0:
             template = _params_template(cfg, self.obs_size, self.env.action_size)
             self.pool.submit(self.evaluator.compile,
