@@ -587,10 +587,14 @@ class _IdleEvalEnv:
 
 _PER_EPISODE_SUMS = ("reward/", "sum_reward", "length", "success", "fall", "timeout",
                      "nonfinite")
-# Brax's PPO loss metrics kept in metrics.jsonl as loss/NAME (the policy's mean and smallest
-# pre-tanh std tell a collapsing exploration from large updates when kl_mean jumps).
+# Brax's PPO loss metrics kept in metrics.jsonl as loss/NAME, each the mean over the
+# report's minibatch steps (a "min"/"max" is that mean of each minibatch's extreme). The
+# pre-tanh std tells a collapsing exploration from large updates when kl_mean jumps; the
+# pre-tanh mean's extremes show actions pushed deep into tanh's flat ends, where a small
+# std lets a mean shift of no consequence to the action read as a huge KL.
 _LOSSES = ("total_loss", "policy_loss", "v_loss", "entropy_loss", "kl_mean", "learning_rate",
-           "policy_dist_mean_std", "policy_dist_min_std")
+           "policy_dist_mean_std", "policy_dist_min_std", "policy_dist_max_std",
+           "policy_dist_min_loc", "policy_dist_max_loc")
 
 
 def report_row(step: int, episode: dict, levels: dict | None, ev: dict | None,

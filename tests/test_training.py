@@ -135,7 +135,13 @@ def test_smoke_run_directory(run: dict) -> None:
         assert r["levels/difficulty"] == 1.0 and r["levels/guide"] == 1.0
         assert r["levels/perturb"] == 50.0
         assert r["sps"] > 0
-        assert np.isfinite(r["loss/policy_loss"]) and np.isfinite(r["loss/v_loss"])
+        # every Brax loss metric we keep arrives under its name (a rename in Brax would
+        # drop a column silently), finite and consistent with its siblings
+        for name in training._LOSSES:
+            assert np.isfinite(r[f"loss/{name}"]), name
+        assert r["loss/policy_dist_min_std"] <= r["loss/policy_dist_mean_std"]
+        assert r["loss/policy_dist_mean_std"] <= r["loss/policy_dist_max_std"]
+        assert r["loss/policy_dist_min_loc"] < r["loss/policy_dist_max_loc"]
 
     image = matplotlib.image.imread(d / "curve.png")
     assert image.shape[:2] == (800, 700)  # 7 x 8 in at 100 dpi: distance, reward, levels
