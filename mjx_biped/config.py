@@ -226,6 +226,12 @@ class CurriculumConfig:
     # zero-action robot down to f = 0.27 on flat d10 (benchmarks/guide_alone.py), so those
     # advances come free and an env can reach an f it never succeeds at; this steps back.
     guide_recover_after: int = 0
+    # Not in the paper (0 = off, its rule): in stage 3 and after it (f = 0), this many
+    # consecutive failures return the env to stage 2 at its last guide level (the smallest f
+    # above guide_threshold), p kept; stage 3 resumes, at that p, when f falls through the
+    # threshold again. The paper's stage 3 is one way: on stairs (CPU, RESULTS.md) every env
+    # reached f = 0 on streaks at 10-39% success, then trained unguided at 4-25% for 6M steps.
+    guide_return_after: int = 0
     perturb_end: float = 1000.0  # N, p at the end of stage 3 (it starts at perturb.initial_magnitude)
     perturb_steps: int = 10  # linear advances from the initial magnitude to perturb_end
 

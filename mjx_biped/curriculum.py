@@ -15,6 +15,9 @@ the pure rule applied when that env's episode ends:
 - not in the paper, off by default: with `guide_recover_after` = n > 0, n consecutive
   stage-2 failures undo one decay (f / guide_decay, at most the initial level). The streak
   then counts failures as negative numbers (-1, -2, ...) so no extra state is needed.
+- not in the paper, off by default: with `guide_return_after` = n > 0, n consecutive
+  failures in stage 3 or after it (f = 0) send the env back to stage 2 at the last guide
+  level before 0 (`last_guide_level`), keeping p; failures count down the same way.
 
 In the global mode (`mode="global"`) one set of levels is shared: the batch advances when a
 `global_fraction` of envs have met the streak (see `update_global`).
@@ -24,6 +27,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from flax import struct
 
 from mjx_biped.config import CurriculumConfig, CurriculumStage, EnvConfig
@@ -40,7 +44,8 @@ class Levels:
     perturb: jax.Array  # float32, perturbation magnitude p (N)
     stage: jax.Array  # int32, a CurriculumStage
     streak: jax.Array  # int32, consecutive successes at the current level (< 0: failures,
-    # counted only in stage 2 with curriculum.guide_recover_after)
+    # counted only with curriculum.guide_recover_after (stage 2) or guide_return_after
+    # (stage 3 and done))
 
 
 def validate(cfg: EnvConfig) -> None:
@@ -82,6 +87,23 @@ def validate(cfg: EnvConfig) -> None:
     elif c.guide_recover_after > 0 and c.mode != "per_env":
         problems.append("curriculum.guide_recover_after works in the per_env mode only, got "
                         f"mode {c.mode!r}")
+    if c.guide_return_after < 0:
+        problems.append(f"curriculum.guide_return_after must be >= 0 (0 = off), got "
+                        f"{c.guide_return_after}")
+    elif c.guide_return_after > 0:
+        if c.mode != "per_env":
+            problems.append("curriculum.guide_return_after works in the per_env mode only, got "
+                            f"mode {c.mode!r}")
+        if not (c.stage2 and c.stage3):
+            problems.append("curriculum.guide_return_after needs curriculum.stage2 and stage3 "
+                            "(it returns from stage 3 to stage 2)")
+        if c.hold_guide or c.continuous_decay > 0:
+            problems.append("curriculum.guide_return_after needs the per-advance guide decay "
+                            "(hold_guide off, continuous_decay 0)")
+        if cfg.guide.initial_level < c.guide_threshold:
+            problems.append(f"curriculum.guide_return_after needs guide.initial_level "
+                            f"({cfg.guide.initial_level}) >= curriculum.guide_threshold "
+                            f"({c.guide_threshold}): there is no guide level to return to")
     if problems:
         raise ValueError("; ".join(problems))
 
@@ -179,6 +201,31 @@ def _recover(cfg: EnvConfig, levels: Levels, old_streak: jax.Array, success: jax
                           streak=jnp.where(back, 0, failures).astype(jnp.int32))
 
 
+def last_guide_level(cfg: EnvConfig) -> float:
+    """The smallest f stage 2 reaches before 0: initial_level times guide_decay as often as
+    stays >= guide_threshold, multiplied in float32 as `advance` does (0.65^6 = 0.0754 for
+    the defaults)."""
+    c = cfg.curriculum
+    f = np.float32(cfg.guide.initial_level)
+    while f > 0 and np.float32(f * np.float32(c.guide_decay)) >= c.guide_threshold:
+        f = np.float32(f * np.float32(c.guide_decay))
+    return float(f)
+
+
+def _return(cfg: EnvConfig, levels: Levels, old_streak: jax.Array, success: jax.Array
+            ) -> Levels:
+    """guide_return_after = n: a failure in stage 3 or after it extends the (negative)
+    failure count; the n-th in a row puts the env back in stage 2 at the last guide level."""
+    c = cfg.curriculum
+    unguided = (levels.stage == CurriculumStage.PERTURB) | (levels.stage == CurriculumStage.DONE)
+    failures = jnp.where(unguided & ~success, jnp.minimum(old_streak, 0) - 1, levels.streak)
+    back = failures <= -c.guide_return_after
+    return levels.replace(
+        guide=jnp.where(back, last_guide_level(cfg), levels.guide).astype(jnp.float32),
+        stage=jnp.where(back, int(CurriculumStage.GUIDE), levels.stage).astype(jnp.int32),
+        streak=jnp.where(back, 0, failures).astype(jnp.int32))
+
+
 def update(cfg: EnvConfig, levels: Levels, success: jax.Array) -> Levels:
     """The rule applied at the end of one env's episode (per-env mode)."""
     c = cfg.curriculum
@@ -189,6 +236,8 @@ def update(cfg: EnvConfig, levels: Levels, success: jax.Array) -> Levels:
     new = new.replace(streak=jnp.where(met, 0, streak).astype(jnp.int32))
     if c.guide_recover_after > 0 and not c.hold_guide and c.continuous_decay <= 0:
         new = _recover(cfg, new, levels.streak, success)
+    if c.guide_return_after > 0:
+        new = _return(cfg, new, levels.streak, success)
     return _continuous(cfg, new)
 
 

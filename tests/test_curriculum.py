@@ -101,6 +101,57 @@ def test_guide_recovery_off_is_the_paper_rule():
             assert base[1] == pytest.approx(before[1]) and base[4] == 0
 
 
+RETURN = dataclasses.replace(CFG, curriculum=dataclasses.replace(CFG.curriculum,
+                                                                 guide_return_after=3))
+update_return = jax.jit(lambda levels, success: curriculum.update(RETURN, levels, success))
+F_LAST = 0.075419  # 0.65^6, the last guide level above 0.05
+# guide_return_after=3 (off by default): failures in stage 3 or done count down; the third
+# returns to stage 2 at the last guide level, p kept
+RETURN_CASES = [
+    ((10, 0.0, 145.0, P, 0), False, (10, 0.0, 145.0, P, -1)),
+    ((10, 0.0, 145.0, P, 2), False, (10, 0.0, 145.0, P, -1)),  # a success streak ends
+    ((10, 0.0, 145.0, P, -1), False, (10, 0.0, 145.0, P, -2)),
+    ((10, 0.0, 145.0, P, -2), False, (10, F_LAST, 145.0, G, 0)),  # third failure: back
+    ((10, 0.0, 1000.0, D, -2), False, (10, F_LAST, 1000.0, G, 0)),  # after stage 3 too
+    ((10, 0.0, 145.0, P, -2), True, (10, 0.0, 145.0, P, 1)),  # a success starts a streak
+    ((10, 0.0, 145.0, P, 2), True, (10, 0.0, 240.0, P, 0)),  # advances as before
+    ((10, F_LAST, 145.0, G, 2), True, (10, 0.0, 145.0, P, 0)),  # stage 3 resumes at its p
+    ((10, F_LAST, 145.0, G, 0), False, (10, F_LAST, 145.0, G, 0)),  # stage 2: not counted
+    ((5, 1.0, 50.0, T, 0), False, (5, 1.0, 50.0, T, 0)),  # stage 1 neither
+]
+
+
+@pytest.mark.parametrize("before,success,after", RETURN_CASES)
+def test_guide_return_table(before, success, after):
+    got = as_tuple(update_return(lv(*before), jnp.bool_(success)))
+    assert got == pytest.approx(after, abs=1e-4)
+
+
+def test_last_guide_level_is_the_last_decay_before_zero():
+    """last_guide_level is the f that `advance` leaves before its next decay makes it 0."""
+    f = curriculum.last_guide_level(CFG)
+    assert f == pytest.approx(0.65 ** 6, rel=1e-6)
+    out = curriculum.advance(CFG, lv(10, f, 50.0, G))
+    assert (float(out.guide), int(out.stage)) == (0.0, P)
+    out = curriculum.advance(CFG, lv(10, f / 0.65, 50.0, G))
+    assert float(out.guide) == pytest.approx(f) and int(out.stage) == G
+
+
+def test_recovery_and_return_together_climb_back_from_stage_3():
+    """Both options at 3: stage-3 failures return to f_last, further stage-2 failures then
+    undo decays one at a time."""
+    both = dataclasses.replace(RETURN, curriculum=dataclasses.replace(RETURN.curriculum,
+                                                                      guide_recover_after=3))
+    levels = lv(10, 0.0, 145.0, P, 0)
+    fs = []
+    for _ in range(9):
+        levels = curriculum.update(both, levels, jnp.bool_(False))
+        fs.append((round(float(levels.guide), 4), int(levels.stage)))
+    assert fs[2] == (round(F_LAST, 4), G)
+    assert fs[5] == (round(F_LAST / 0.65, 4), G) and fs[8] == (round(F_LAST / 0.65 ** 2, 4), G)
+    assert float(levels.perturb) == 145.0
+
+
 def test_continuous_decay_ignores_outcome():
     cfg = presets.apply("continuous-decay", CFG)
     out = curriculum.update(cfg, lv(10, 1.0, 50.0, G, 0), jnp.bool_(False))
@@ -197,6 +248,7 @@ def test_unknown_preset_and_inconsistent_configs_raise():
         ("successes_to_advance", 0, "successes_to_advance must be >= 1"),
         ("max_difficulty", 13, "max_difficulty must be in 1..12"),
         ("guide_recover_after", -1, "guide_recover_after must be >= 0"),
+        ("guide_return_after", -1, "guide_return_after must be >= 0"),
     ]
     for field, value, message in bad:
         cfg = dataclasses.replace(CFG, curriculum=dataclasses.replace(CFG.curriculum,
@@ -209,6 +261,21 @@ def test_unknown_preset_and_inconsistent_configs_raise():
     glob = dataclasses.replace(RECOVER.curriculum, mode="global")
     with pytest.raises(ValueError, match="per_env mode only"):
         curriculum.validate(dataclasses.replace(CFG, curriculum=glob))
+    for changes, message in [
+        (dict(mode="global"), "guide_return_after works in the per_env mode only"),
+        (dict(stage2=False), "needs curriculum.stage2 and stage3"),
+        (dict(stage3=False), "needs curriculum.stage2 and stage3"),
+        (dict(hold_guide=True), "needs the per-advance guide decay"),
+        (dict(continuous_decay=0.995), "needs the per-advance guide decay"),
+    ]:
+        cfg = dataclasses.replace(RETURN, curriculum=dataclasses.replace(RETURN.curriculum,
+                                                                         **changes))
+        with pytest.raises(ValueError, match=message):
+            curriculum.validate(cfg)
+    cfg = dataclasses.replace(RETURN, guide=dataclasses.replace(RETURN.guide, initial_level=0.01))
+    with pytest.raises(ValueError, match="no guide level to return to"):
+        curriculum.validate(cfg)
+    curriculum.validate(RETURN)
 
 
 def test_levels_logged_per_stage_and_stage_marks():
