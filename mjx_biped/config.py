@@ -231,6 +231,8 @@ class CurriculumConfig:
     # above guide_threshold), p kept; stage 3 resumes, at that p, when f falls through the
     # threshold again. The paper's stage 3 is one way: on stairs (CPU, RESULTS.md) every env
     # reached f = 0 on streaks at 10-39% success, then trained unguided at 4-25% for 6M steps.
+    # With it and guide_recover_after at 3 the same run kept f near 0.07 and its unguided
+    # policy walked 17.6% of d10 instead of 30.8% (RESULTS.md): an option to study, not a fix.
     guide_return_after: int = 0
     perturb_end: float = 1000.0  # N, p at the end of stage 3 (it starts at perturb.initial_magnitude)
     perturb_steps: int = 10  # linear advances from the initial magnitude to perturb_end
