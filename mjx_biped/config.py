@@ -228,7 +228,7 @@ class CurriculumConfig:
     guide_recover_after: int = 0
     # Not in the paper (0 = off, its rule): in stage 3 and after it (f = 0), this many
     # consecutive failures return the env to stage 2 at its last guide level (the smallest f
-    # above guide_threshold), p kept; stage 3 resumes, at that p, when f falls through the
+    # at or above guide_threshold), p kept; stage 3 resumes, at that p, when f falls through the
     # threshold again. The paper's stage 3 is one way: on stairs (CPU, RESULTS.md) every env
     # reached f = 0 on streaks at 10-39% success, then trained unguided at 4-25% for 6M steps.
     # With it and guide_recover_after at 3 the same run kept f near 0.07 and its unguided

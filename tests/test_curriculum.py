@@ -23,6 +23,11 @@ def lv(d=1, f=1.0, p=50.0, stage=T, streak=0) -> curriculum.Levels:
                              streak=jnp.int32(streak))
 
 
+def with_curriculum(cfg: EnvConfig, **changes) -> EnvConfig:
+    """`cfg` with these CurriculumConfig fields changed."""
+    return dataclasses.replace(cfg, curriculum=dataclasses.replace(cfg.curriculum, **changes))
+
+
 def as_tuple(x: curriculum.Levels) -> tuple:
     return (int(x.difficulty), round(float(x.guide), 6), round(float(x.perturb), 3),
             int(x.stage), int(x.streak))
@@ -68,8 +73,7 @@ def test_scripted_success_climbs_all_stages_in_order():
     assert as_tuple(levels)[:4] == (10, 0.0, 1000.0, D)
 
 
-RECOVER = dataclasses.replace(CFG, curriculum=dataclasses.replace(CFG.curriculum,
-                                                                  guide_recover_after=3))
+RECOVER = with_curriculum(CFG, guide_recover_after=3)
 update_recover = jax.jit(lambda levels, success: curriculum.update(RECOVER, levels, success))
 # guide_recover_after=3 (off by default): failures in stage 2 count down; the third undoes a decay
 RECOVER_CASES = [
@@ -101,8 +105,7 @@ def test_guide_recovery_off_is_the_paper_rule():
             assert base[1] == pytest.approx(before[1]) and base[4] == 0
 
 
-RETURN = dataclasses.replace(CFG, curriculum=dataclasses.replace(CFG.curriculum,
-                                                                 guide_return_after=3))
+RETURN = with_curriculum(CFG, guide_return_after=3)
 update_return = jax.jit(lambda levels, success: curriculum.update(RETURN, levels, success))
 F_LAST = 0.075419  # 0.65^6, the last guide level above 0.05
 # guide_return_after=3 (off by default): failures in stage 3 or done count down; the third
@@ -140,8 +143,7 @@ def test_last_guide_level_is_the_last_decay_before_zero():
 def test_recovery_and_return_together_climb_back_from_stage_3():
     """Both options at 3: stage-3 failures return to f_last, further stage-2 failures then
     undo decays one at a time."""
-    both = dataclasses.replace(RETURN, curriculum=dataclasses.replace(RETURN.curriculum,
-                                                                      guide_recover_after=3))
+    both = with_curriculum(RETURN, guide_recover_after=3)
     levels = lv(10, 0.0, 145.0, P, 0)
     fs = []
     for _ in range(9):
@@ -182,14 +184,12 @@ def test_guide_held_preset_keeps_full_guide():
         levels = step(levels)
     assert as_tuple(levels)[:4] == (10, 1.0, 50.0, G)
     # and the held guide survives the continuous-decay rule too
-    both = dataclasses.replace(cfg, curriculum=dataclasses.replace(cfg.curriculum,
-                                                                   continuous_decay=0.9))
+    both = with_curriculum(cfg, continuous_decay=0.9)
     assert float(curriculum.update(both, lv(10, 1.0, 50.0, G, 0), jnp.bool_(False)).guide) == 1.0
 
 
 def test_global_mode_fraction():
-    cfg = dataclasses.replace(CFG, curriculum=dataclasses.replace(
-        CFG.curriculum, mode="global", global_fraction=0.5))
+    cfg = with_curriculum(CFG, mode="global", global_fraction=0.5)
     n = 4
     batch = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,)), lv(2, 1.0, 50.0, T, 0))
     batch = batch.replace(streak=jnp.array([2, 2, 0, 0], jnp.int32))
@@ -251,16 +251,14 @@ def test_unknown_preset_and_inconsistent_configs_raise():
         ("guide_return_after", -1, "guide_return_after must be >= 0"),
     ]
     for field, value, message in bad:
-        cfg = dataclasses.replace(CFG, curriculum=dataclasses.replace(CFG.curriculum,
-                                                                      **{field: value}))
+        cfg = with_curriculum(CFG, **{field: value})
         with pytest.raises(ValueError, match=message):
             curriculum.validate(cfg)
     cfg = dataclasses.replace(CFG, perturb=dataclasses.replace(CFG.perturb, initial_magnitude=-1.0))
     with pytest.raises(ValueError, match="magnitudes must be >= 0"):
         curriculum.validate(cfg)
-    glob = dataclasses.replace(RECOVER.curriculum, mode="global")
     with pytest.raises(ValueError, match="per_env mode only"):
-        curriculum.validate(dataclasses.replace(CFG, curriculum=glob))
+        curriculum.validate(with_curriculum(RECOVER, mode="global"))
     for changes, message in [
         (dict(mode="global"), "guide_return_after works in the per_env mode only"),
         (dict(stage2=False), "needs curriculum.stage2 and stage3"),
@@ -268,8 +266,7 @@ def test_unknown_preset_and_inconsistent_configs_raise():
         (dict(hold_guide=True), "needs the per-advance guide decay"),
         (dict(continuous_decay=0.995), "needs the per-advance guide decay"),
     ]:
-        cfg = dataclasses.replace(RETURN, curriculum=dataclasses.replace(RETURN.curriculum,
-                                                                         **changes))
+        cfg = with_curriculum(RETURN, **changes)
         with pytest.raises(ValueError, match=message):
             curriculum.validate(cfg)
     cfg = dataclasses.replace(RETURN, guide=dataclasses.replace(RETURN.guide, initial_level=0.01))
