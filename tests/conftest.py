@@ -16,6 +16,7 @@ from __future__ import annotations
 import os
 import pathlib
 from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -205,20 +206,36 @@ def subprocess_env(cache: pathlib.Path, devices: int | None = None) -> dict:
 
 
 def assert_benchmark_usage_error(script: str, args: list[str], words: list[str],
-                                 absent: list[pathlib.Path]) -> None:
-    """Run benchmarks/`script` with `args` in a CPU subprocess: exit code 2, one stderr line
+                                 absent: list[pathlib.Path], capsys: Any = None) -> None:
+    """benchmarks/`script` with `args` is a usage error: exit code 2, one stderr line
     (besides MJX's harmless "Failed to import warp" lines) holding every one of `words`, no
-    traceback, and none of the `absent` paths written."""
+    traceback, and none of the `absent` paths written.
+
+    With pytest's `capsys` the script's `main(args)` runs in this process (a few ms: its
+    checks come before anything compiles); without it, the real script runs in a CPU
+    subprocess (about 3 s of imports on 2 cores), which each script's tests do once, so the
+    path from `python benchmarks/<script>` to the exit code is covered too."""
+    import importlib
     import subprocess
     import sys
 
     repo = pathlib.Path(__file__).resolve().parent.parent
-    proc = subprocess.run([sys.executable, f"benchmarks/{script}", *args], cwd=repo,
-                          capture_output=True, text=True,
-                          env={**os.environ, "JAX_PLATFORMS": "cpu"})
-    assert proc.returncode == 2, proc.stderr
-    lines = [x for x in proc.stderr.strip().splitlines() if "import warp" not in x
+    if capsys is not None:
+        if str(repo / "benchmarks") not in sys.path:  # the scripts import their siblings
+            sys.path.insert(0, str(repo / "benchmarks"))
+        main = importlib.import_module(script.removesuffix(".py")).main
+        capsys.readouterr()  # drop what earlier code printed
+        with pytest.raises(SystemExit) as exit_info:
+            main(args)
+        code, err = exit_info.value.code, capsys.readouterr().err
+    else:
+        proc = subprocess.run([sys.executable, f"benchmarks/{script}", *args], cwd=repo,
+                              capture_output=True, text=True,
+                              env={**os.environ, "JAX_PLATFORMS": "cpu"})
+        code, err = proc.returncode, proc.stderr
+    assert code == 2, err
+    lines = [x for x in err.strip().splitlines() if "import warp" not in x
              and "import mujoco_warp" not in x]
-    assert len(lines) == 1 and all(w in lines[0] for w in words), proc.stderr
-    assert "Traceback" not in proc.stderr
+    assert len(lines) == 1 and all(w in lines[0] for w in words), err
+    assert "Traceback" not in err
     assert not [p for p in absent if p.exists()]

@@ -40,10 +40,20 @@ def test_writes_rows(tmp_path) -> None:
     assert 25.0 < rows[0]["mean_pct"] < 40.0
 
 
-@pytest.mark.parametrize("args, words", [
+BAD_INPUT = [
     (["--difficulty", "13"], ["difficulty", "1..12"]),
     (["--variants", "0"], ["variants"]),
-])
-def test_bad_input_is_a_usage_error(tmp_path, args, words) -> None:
+]
+
+
+@pytest.mark.parametrize("args, words", BAD_INPUT)
+def test_bad_input_is_a_usage_error(tmp_path, args, words, capsys) -> None:
+    out = tmp_path / "x.json"
+    assert_benchmark_usage_error("blind_ceiling.py", args + ["--json", str(out)], words, [out],
+                                 capsys)
+
+
+def test_the_script_itself_exits_2(tmp_path) -> None:
+    args, words = BAD_INPUT[0]
     out = tmp_path / "x.json"
     assert_benchmark_usage_error("blind_ceiling.py", args + ["--json", str(out)], words, [out])

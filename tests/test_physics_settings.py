@@ -44,7 +44,7 @@ def test_episode_summary_and_drift() -> None:
     assert physics_settings.drift(b, b) == 0.0
 
 
-@pytest.mark.parametrize("args, words", [
+BAD_INPUT = [
     (["--setting", "sim.nope=1"], ["unknown config key", "sim.nope"]),
     (["--setting", "sim.substeps"], ["KEY=VALUE"]),
     (["--reference", "sim.solver_iterations=x"], ["sim.solver_iterations"]),
@@ -52,8 +52,18 @@ def test_episode_summary_and_drift() -> None:
     (["--batch", "0"], ["--batch"]),
     (["--difficulty", "13"], ["--difficulty", "1..12"]),
     (["--drift-steps", "100000"], ["--drift-steps", "the episode"]),
-])
+]
+
+
+@pytest.mark.parametrize("args, words", BAD_INPUT)
 def test_bad_input_is_one_line_exit_2(args: list[str], words: list[str],
-                                      tmp_path: pathlib.Path) -> None:
+                                      tmp_path: pathlib.Path, capsys) -> None:
+    out = tmp_path / "out.json"
+    assert_benchmark_usage_error("physics_settings.py", ["--json", str(out), *args], words, [out],
+                                 capsys)
+
+
+def test_the_script_itself_exits_2(tmp_path: pathlib.Path) -> None:
+    args, words = BAD_INPUT[0]
     out = tmp_path / "out.json"
     assert_benchmark_usage_error("physics_settings.py", ["--json", str(out), *args], words, [out])

@@ -17,7 +17,7 @@ import profile_step  # noqa: E402
 from mjx_biped import config as C  # noqa: E402
 
 
-@pytest.mark.parametrize("args, words", [
+BAD_INPUT = [
     (["--update-setting", "ppo.cnn.pool=mean"], ["--update-setting", "ppo.cnn.pool",
                                                  "spatial_softmax"]),
     (["--update-setting", "env.depth.march_samples=24"], ["only ppo.* keys", "env.depth"]),
@@ -25,9 +25,19 @@ from mjx_biped import config as C  # noqa: E402
     (["--batch", "0"], ["--batch", "positive integer"]),
     (["depth.nope=3"], ["unknown config key", "depth.nope"]),
     (["depth.march_samples=many"], ["depth.march_samples", "int"]),
-])
+]
+
+
+@pytest.mark.parametrize("args, words", BAD_INPUT)
 def test_bad_input_is_one_line_exit_2(args: list[str], words: list[str],
-                                      tmp_path: pathlib.Path) -> None:
+                                      tmp_path: pathlib.Path, capsys) -> None:
+    out = tmp_path / "out.json"
+    assert_benchmark_usage_error("profile_step.py", ["--json", str(out), *args], words, [out],
+                                 capsys)
+
+
+def test_the_script_itself_exits_2(tmp_path: pathlib.Path) -> None:
+    args, words = BAD_INPUT[0]
     out = tmp_path / "out.json"
     assert_benchmark_usage_error("profile_step.py", ["--json", str(out), *args], words, [out])
 

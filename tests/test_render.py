@@ -48,16 +48,23 @@ def test_terrain_cli_writes_a_png(tmp_path):
     assert not list(tmp_path.glob(".*tmp*"))  # written atomically, nothing left behind
 
 
-def test_terrain_cli_bad_input_exits_2(tmp_path):
-    for args, words in ((["--terrain", "lava", "-o", str(tmp_path / "x.png")], "invalid choice"),
-                        (["--terrain", "gaps", "--difficulty", "13", "-o",
-                          str(tmp_path / "x.png")], "1..12"),
-                        (["--terrain", "gaps", "-o", str(tmp_path / "no" / "x.png")],
-                         "does not exist")):
-        proc = subprocess.run([sys.executable, "-m", "mjx_biped.render", "terrain", *args],
-                              check=False, capture_output=True, text=True)
-        assert proc.returncode == 2
-        assert words in proc.stderr and "Traceback" not in proc.stderr
+def test_terrain_cli_bad_input_exits_2(tmp_path, capsys):
+    cases = ((["--terrain", "lava", "-o", str(tmp_path / "x.png")], "invalid choice"),
+             (["--terrain", "gaps", "--difficulty", "13", "-o", str(tmp_path / "x.png")],
+              "1..12"),
+             (["--terrain", "gaps", "-o", str(tmp_path / "no" / "x.png")], "does not exist"))
+    # The first through `python -m mjx_biped.render` itself, the rest in this process (the
+    # same main, without 3 s of imports each).
+    proc = subprocess.run([sys.executable, "-m", "mjx_biped.render", "terrain", *cases[0][0]],
+                          check=False, capture_output=True, text=True)
+    assert proc.returncode == 2
+    assert cases[0][1] in proc.stderr and "Traceback" not in proc.stderr
+    for args, words in cases[1:]:
+        with pytest.raises(SystemExit) as exit_info:
+            render.main(["terrain", *args])
+        err = capsys.readouterr().err
+        assert exit_info.value.code == 2
+        assert words in err and "Traceback" not in err
     assert not list(tmp_path.iterdir())
 
 

@@ -4,17 +4,15 @@ test_training; `stop_at_pct` ends a run there)."""
 
 from __future__ import annotations
 
-import os
 import pathlib
-import subprocess
 import sys
 
 import pytest
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent / "benchmarks"))
 import time_to_score  # noqa: E402
+from conftest import assert_benchmark_usage_error  # noqa: E402
 
-REPO = pathlib.Path(__file__).resolve().parent.parent
 # Written as _Run writes them: the step-0 line lands when the first epoch ends (same wall).
 ROWS = [
     {"step": 0, "wall_s": 70.0, "sps": 0.0, "eval/distance_pct": 0.0, "eval/trials": 128},
@@ -49,7 +47,7 @@ def test_summary_of_a_run() -> None:
     assert not miss["reached"] and miss["steps_to_target"] is None
 
 
-@pytest.mark.parametrize("args, words", [
+BAD_INPUT = [
     (["--target", "0"], ["--target", "(0, 100]"]),
     (["--target", "150"], ["--target", "(0, 100]"]),
     (["--budget", "-5"], ["--budget", "> 0"]),
@@ -57,14 +55,22 @@ def test_summary_of_a_run() -> None:
     (["--terrain", "ice"], ["--terrain", "stairs"]),
     (["ppo.num_envs"], ["KEY=VALUE"]),
     (["ppo.nope=3"], ["unknown config key"]),
-])
+]
+
+
+def _usage_error(args: list[str], words: list[str], tmp_path: pathlib.Path,
+                 capsys=None) -> None:
+    run, out = tmp_path / "run", tmp_path / "out.json"  # neither may be created
+    assert_benchmark_usage_error("time_to_score.py",
+                                 ["--run-dir", str(run), "--json", str(out), *args], words,
+                                 [run, out], capsys)
+
+
+@pytest.mark.parametrize("args, words", BAD_INPUT)
 def test_bad_input_is_one_line_exit_2(args: list[str], words: list[str],
-                                      tmp_path: pathlib.Path) -> None:
-    cmd = [sys.executable, "benchmarks/time_to_score.py", "--run-dir", str(tmp_path / "run"),
-           "--json", str(tmp_path / "out.json"), *args]
-    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True,
-                          env={**os.environ, "JAX_PLATFORMS": "cpu"})
-    assert proc.returncode == 2, proc.stderr
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and all(w in lines[0] for w in words), proc.stderr
-    assert not (tmp_path / "run").exists() and not (tmp_path / "out.json").exists()
+                                      tmp_path: pathlib.Path, capsys) -> None:
+    _usage_error(args, words, tmp_path, capsys)
+
+
+def test_the_script_itself_exits_2(tmp_path: pathlib.Path) -> None:
+    _usage_error(*BAD_INPUT[0], tmp_path)

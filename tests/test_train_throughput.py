@@ -9,15 +9,25 @@ import pytest
 from conftest import assert_benchmark_usage_error
 
 
-@pytest.mark.parametrize("args, words", [
+BAD_INPUT = [
     # 32 * 8 rollouts per minibatch round divide by 32 envs but not by 4096.
     (["ppo.batch_size=32", "ppo.num_minibatches=8", "--batch", "32", "4096"],
      ["ppo.batch_size * ppo.num_minibatches", "4096"]),
     (["--batch", "0"], ["--batch", "positive integer"]),
     (["--terrain", "ice"], ["--terrain", "stairs"]),
     (["ppo.nope=1"], ["unknown config key"]),
-])
+]
+
+
+@pytest.mark.parametrize("args, words", BAD_INPUT)
 def test_bad_input_is_one_line_exit_2(args: list[str], words: list[str],
-                                      tmp_path: pathlib.Path) -> None:
+                                      tmp_path: pathlib.Path, capsys) -> None:
+    out = tmp_path / "out.json"
+    assert_benchmark_usage_error("train_throughput.py", ["--json", str(out), *args], words, [out],
+                                 capsys)
+
+
+def test_the_script_itself_exits_2(tmp_path: pathlib.Path) -> None:
+    args, words = BAD_INPUT[0]
     out = tmp_path / "out.json"
     assert_benchmark_usage_error("train_throughput.py", ["--json", str(out), *args], words, [out])
