@@ -218,7 +218,8 @@ class CurriculumConfig:
     stage3: bool = True  # perturbation curriculum (False: p stays at its initial magnitude)
     max_difficulty: int = 10  # d at which stage 1 ends
     guide_decay: float = 0.65  # f <- f * guide_decay per advance in stage 2
-    guide_threshold: float = 0.05  # below this f becomes 0 and stage 2 ends
+    # Below this f becomes 0 and stage 2 ends (the paper's 0.05; RESULTS.md has stairs at 0.01).
+    guide_threshold: float = 0.05
     continuous_decay: float = 0.0  # >0: f <- f * this every episode in stage 2, success or not
     hold_guide: bool = False  # stage 2 keeps f at guide.initial_level (never decays, never ends)
     # Not in the paper (0 = off, its rule): in stage 2, this many consecutive failures undo
