@@ -16,7 +16,6 @@ from __future__ import annotations
 import os
 import pathlib
 from collections.abc import Callable
-from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -205,16 +204,25 @@ def subprocess_env(cache: pathlib.Path, devices: int | None = None) -> dict:
             "XLA_FLAGS": (flags + " --xla_backend_optimization_level=0").strip()}
 
 
+def first_as_script(cases: list[tuple[list[str], list[str]]]
+                    ) -> list[tuple[list[str], list[str], bool]]:
+    """A bad-input test's (args, words) cases with a third item, as_script: True for the first
+    only, the one `assert_benchmark_usage_error` then runs as the real script (capsys None)."""
+    return [(args, words, i == 0) for i, (args, words) in enumerate(cases)]
+
+
 def assert_benchmark_usage_error(script: str, args: list[str], words: list[str],
-                                 absent: list[pathlib.Path], capsys: Any = None) -> None:
+                                 absent: list[pathlib.Path],
+                                 capsys: pytest.CaptureFixture[str] | None = None) -> None:
     """benchmarks/`script` with `args` is a usage error: exit code 2, one stderr line
     (besides MJX's harmless "Failed to import warp" lines) holding every one of `words`, no
     traceback, and none of the `absent` paths written.
 
     With pytest's `capsys` the script's `main(args)` runs in this process (a few ms: its
     checks come before anything compiles); without it, the real script runs in a CPU
-    subprocess (about 3 s of imports on 2 cores), which each script's tests do once, so the
-    path from `python benchmarks/<script>` to the exit code is covered too."""
+    subprocess (about 3 s of imports on 2 cores), which each script's tests do once
+    (`first_as_script`), so the path from `python benchmarks/<script>` to the exit code is
+    covered too."""
     import importlib
     import subprocess
     import sys

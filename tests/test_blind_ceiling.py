@@ -10,7 +10,7 @@ import pytest
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent / "benchmarks"))
 import blind_ceiling  # noqa: E402
-from conftest import assert_benchmark_usage_error  # noqa: E402
+from conftest import assert_benchmark_usage_error, first_as_script  # noqa: E402
 
 from mjx_biped import terrain  # noqa: E402
 
@@ -46,14 +46,8 @@ BAD_INPUT = [
 ]
 
 
-@pytest.mark.parametrize("args, words", BAD_INPUT)
-def test_bad_input_is_a_usage_error(tmp_path, args, words, capsys) -> None:
+@pytest.mark.parametrize("args, words, as_script", first_as_script(BAD_INPUT))
+def test_bad_input_is_a_usage_error(tmp_path, args, words, as_script, capsys) -> None:
     out = tmp_path / "x.json"
     assert_benchmark_usage_error("blind_ceiling.py", args + ["--json", str(out)], words, [out],
-                                 capsys)
-
-
-def test_the_script_itself_exits_2(tmp_path) -> None:
-    args, words = BAD_INPUT[0]
-    out = tmp_path / "x.json"
-    assert_benchmark_usage_error("blind_ceiling.py", args + ["--json", str(out)], words, [out])
+                                 None if as_script else capsys)

@@ -9,7 +9,7 @@ import sys
 import jax
 import numpy as np
 import pytest
-from conftest import assert_benchmark_usage_error
+from conftest import assert_benchmark_usage_error, first_as_script
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent / "benchmarks"))
 import profile_step  # noqa: E402
@@ -28,18 +28,12 @@ BAD_INPUT = [
 ]
 
 
-@pytest.mark.parametrize("args, words", BAD_INPUT)
-def test_bad_input_is_one_line_exit_2(args: list[str], words: list[str],
+@pytest.mark.parametrize("args, words, as_script", first_as_script(BAD_INPUT))
+def test_bad_input_is_one_line_exit_2(args: list[str], words: list[str], as_script: bool,
                                       tmp_path: pathlib.Path, capsys) -> None:
     out = tmp_path / "out.json"
     assert_benchmark_usage_error("profile_step.py", ["--json", str(out), *args], words, [out],
-                                 capsys)
-
-
-def test_the_script_itself_exits_2(tmp_path: pathlib.Path) -> None:
-    args, words = BAD_INPUT[0]
-    out = tmp_path / "out.json"
-    assert_benchmark_usage_error("profile_step.py", ["--json", str(out), *args], words, [out])
+                                 None if as_script else capsys)
 
 
 def test_settings_and_their_row_names() -> None:

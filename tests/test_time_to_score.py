@@ -11,7 +11,7 @@ import pytest
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent / "benchmarks"))
 import time_to_score  # noqa: E402
-from conftest import assert_benchmark_usage_error  # noqa: E402
+from conftest import assert_benchmark_usage_error, first_as_script  # noqa: E402
 
 # Written as _Run writes them: the step-0 line lands when the first epoch ends (same wall).
 ROWS = [
@@ -58,19 +58,10 @@ BAD_INPUT = [
 ]
 
 
-def _usage_error(args: list[str], words: list[str], tmp_path: pathlib.Path,
-                 capsys=None) -> None:
+@pytest.mark.parametrize("args, words, as_script", first_as_script(BAD_INPUT))
+def test_bad_input_is_one_line_exit_2(args: list[str], words: list[str], as_script: bool,
+                                      tmp_path: pathlib.Path, capsys) -> None:
     run, out = tmp_path / "run", tmp_path / "out.json"  # neither may be created
     assert_benchmark_usage_error("time_to_score.py",
                                  ["--run-dir", str(run), "--json", str(out), *args], words,
-                                 [run, out], capsys)
-
-
-@pytest.mark.parametrize("args, words", BAD_INPUT)
-def test_bad_input_is_one_line_exit_2(args: list[str], words: list[str],
-                                      tmp_path: pathlib.Path, capsys) -> None:
-    _usage_error(args, words, tmp_path, capsys)
-
-
-def test_the_script_itself_exits_2(tmp_path: pathlib.Path) -> None:
-    _usage_error(*BAD_INPUT[0], tmp_path)
+                                 [run, out], None if as_script else capsys)
