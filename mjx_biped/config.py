@@ -132,6 +132,13 @@ class TerminationConfig:
     max_lateral: float = 0.0  # m off the path centreline that ends it (0 = off; pits do it)
     time_limit: float = 20.0  # s per episode
     end_margin: float = 0.0  # m before the path end that already counts as reaching it
+    # A thigh, shank or foot box with its long axis inside the terrain is a fall. Only the
+    # sole spheres collide (a few small contact geoms keep MJX fast), so without this a
+    # shank passes through a hurdle bar and a foot lands astride one, the bar through its
+    # box between the soles: no robot can, and the paper's (every link colliding) could
+    # not. Off reproduces runs before it existed (benchmarks/RESULTS.md, "Legs inside the
+    # terrain").
+    leg_in_terrain: bool = True
 
 
 @dataclass(frozen=True)

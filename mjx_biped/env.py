@@ -131,6 +131,8 @@ class BipedEnv(Env):
         self._data0 = mjx.make_data(self.mjx_model, device=device)
         self._lookahead = jnp.asarray(cfg.path_obs.lookahead, jnp.float32)
         self._sole_geoms = jnp.asarray(self.robot.sole_geoms)
+        self._probe_geoms = jnp.asarray(self.robot.probe_geoms)
+        self._probe_local = jnp.asarray(self.robot.probe_local)
         # A landing sooner than 0.4 of a step after the last one is the lifted foot chattering.
         self._min_swing_steps = max(1, int(round(0.4 * cfg.gait.step_time * cfg.sim.control_hz)))
         self._camera_dirs = jnp.asarray(sensing.camera_directions(cfg.depth))
@@ -346,6 +348,8 @@ class BipedEnv(Env):
             jnp.abs(rpy[1]) > t.max_tilt)
         if t.max_lateral > 0:
             fall = fall | (jnp.abs(lateral) > t.max_lateral)
+        leg_in = self.leg_in_terrain(data) if t.leg_in_terrain else jnp.bool_(False)
+        fall = fall | leg_in
         success = progress >= info.path_length - t.end_margin
         steps = info.steps + 1
         timeout = steps >= cfg.episode_steps
@@ -376,6 +380,7 @@ class BipedEnv(Env):
             "success": success.astype(jnp.float32),
             "fall": fall.astype(jnp.float32),
             "fall_pit": (fall & in_pit).astype(jnp.float32),
+            "fall_leg": (fall & leg_in).astype(jnp.float32),
             "timeout": (timeout & ~fall & ~success & finite).astype(jnp.float32),
             "nonfinite": nonfinite.astype(jnp.float32),
             "difficulty": info.levels.difficulty.astype(jnp.float32),
@@ -406,6 +411,15 @@ class BipedEnv(Env):
             return {OBS_STATE: rs, OBS_DEPTH: info.depth}
         return {OBS_STATE: rs}
 
+    def leg_in_terrain(self, data: mjx.Data) -> jax.Array:
+        """True when a leg probe point (a thigh, shank or foot box axis) is below the ground.
+
+        The terrain is a heightfield, so a point is inside it exactly when it lies below the
+        surface at its own (x, y).
+        """
+        pts = sensing.probe_world(data, self._probe_geoms, self._probe_local)
+        return jnp.any(pts[:, 2] < self._ground(pts[:, :2]))
+
     def _row(self, difficulty: jax.Array) -> jax.Array:
         """Grid row holding `difficulty` (the nearest row if the grid lacks it)."""
         return jnp.argmin(jnp.abs(self.tables.levels - difficulty))
@@ -417,7 +431,8 @@ class BipedEnv(Env):
     def metric_names() -> tuple[str, ...]:
         """Keys of `State.metrics` (per step)."""
         return tuple(f"reward/{n}" for n in rewards.REWARD_TERMS) + (
-            "distance", "distance_frac", "success", "fall", "fall_pit", "timeout", "nonfinite",
+            "distance", "distance_frac", "success", "fall", "fall_pit", "fall_leg", "timeout",
+            "nonfinite",
             "difficulty", "guide_level", "perturb_level")
 
     # ---- inspection ----------------------------------------------------------------------

@@ -28,6 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from mjx_biped import config as config_lib
 from mjx_biped import curriculum, terrain
 from mjx_biped.config import CurriculumStage, EnvConfig, TrainConfig
 from mjx_biped.env import BipedEnv
@@ -40,8 +41,8 @@ RECORD_STRIDE = 4  # control steps between kept poses: 120 Hz / 4 = 30 frames pe
 CHUNK_STEPS = 60  # control steps between checks that every trial has ended (0.5 s)
 HISTOGRAM_BINS = 10
 _BARS = " ▁▂▃▄▅▆▇█"
-_RECORDED = ("distance_frac", "distance", "success", "fall", "fall_pit", "timeout",
-             "nonfinite")
+_RECORDED = ("distance_frac", "distance", "success", "fall", "fall_pit", "fall_leg",
+             "timeout", "nonfinite")
 
 
 class CheckpointError(ValueError):
@@ -193,6 +194,7 @@ class Trials:
     success: np.ndarray  # bool, reached the end of the path
     fall: np.ndarray  # bool
     fall_pit: np.ndarray  # bool, a fall with a sole in a pit (off the path, into a gap)
+    fall_leg: np.ndarray  # bool, a fall with a leg inside the terrain (leg_in_terrain)
     timeout: np.ndarray  # bool
     nonfinite: np.ndarray  # bool, the simulation diverged
     steps: np.ndarray  # int, control steps the episode lasted
@@ -295,7 +297,7 @@ class Evaluator:
         return Trials(
             distance_frac=out["distance_frac"], distance=out["distance"],
             success=out["success"] > 0, fall=out["fall"] > 0, fall_pit=out["fall_pit"] > 0,
-            timeout=out["timeout"] > 0,
+            fall_leg=out["fall_leg"] > 0, timeout=out["timeout"] > 0,
             nonfinite=out["nonfinite"] > 0, steps=steps, variant=np.asarray(variant),
             poses=np.swapaxes(np.asarray(poses), 0, 1),
             frames=steps[:n_rec] // RECORD_STRIDE + 1)
@@ -333,6 +335,7 @@ def summarize(trials: Trials) -> dict:
         "success_rate": float(np.mean(trials.success)),
         "fall_rate": float(np.mean(trials.fall)),
         "fall_pit_rate": float(np.mean(trials.fall_pit)),
+        "fall_leg_rate": float(np.mean(trials.fall_leg)),
         "timeout_rate": float(np.mean(trials.timeout)),
         "nonfinite_rate": float(np.mean(trials.nonfinite)),
         "distance_m": float(np.mean(trials.distance)),
@@ -369,7 +372,8 @@ def format_summary(result: dict) -> str:
         head,
         f"distance: {result['distance_pct']:.1f}% of the path (95% CI {lo:.1f}-{hi:.1f}%)",
         f"success: {100 * result['success_rate']:.1f}%   fall: {100 * result['fall_rate']:.1f}%"
-        f" ({100 * result['fall_pit_rate']:.1f}% into a pit or off the path)"
+        f" ({100 * result['fall_pit_rate']:.1f}% into a pit or off the path,"
+        f" {100 * result.get('fall_leg_rate', 0.0):.1f}% a leg inside the terrain)"
         f"   timeout: {100 * result['timeout_rate']:.1f}%",
         f"histogram: {result['histogram_text']}  ({' '.join(map(str, result['histogram']))})",
     ])
@@ -454,7 +458,38 @@ with a 95% confidence interval (normal approximation), the success rate (reached
 the path) and a histogram of the per-trial percentages in 10% bins. Trials run in parallel
 on the evaluation layout (seven artifacts, `eval_variants` random samples of the terrain),
 deterministic policy, no guide forces; --perturb adds random pushes of magnitude p.
+
+env.KEY=VALUE overrides change the evaluation world against the run's own config.json, e.g.
+`env.termination.leg_in_terrain=false` for the rules of runs trained before that check, or
+`env.terrain.kind=stairs` for a policy on another terrain; keys that change what the policy
+observes (env.depth.*, env.path_obs.*) are refused.
 """
+
+# Env settings an evaluation may not change: the policy's inputs depend on them.
+_OBS_SECTIONS = ("depth", "path_obs")
+
+
+def check_env_overrides(overrides: list[str]) -> None:
+    """ValueError unless each item is an `env.KEY=VALUE` that leaves the observation alone."""
+    for item in overrides:
+        key = item.split("=", 1)[0].strip()
+        if "=" not in item or not key.startswith("env."):
+            raise ValueError(f"override {item!r} is not an env.KEY=VALUE setting "
+                             f"(e.g. env.termination.leg_in_terrain=false)")
+        section = key.split(".")[1] if key.count(".") >= 1 else ""
+        if section in _OBS_SECTIONS:
+            raise ValueError(f"override {item!r} would change what the policy observes "
+                             f"(env.{section}.* is fixed by its training)")
+
+
+def with_env_overrides(cfg: TrainConfig, overrides: list[str]) -> TrainConfig:
+    """`cfg` with dotted `env.KEY=VALUE` overrides; ValueError naming what is allowed."""
+    check_env_overrides(overrides)
+    out = config_lib.with_overrides(cfg, overrides)
+    if out.env.terrain.kind not in terrain.TERRAINS:
+        raise ValueError(f"unknown terrain {out.env.terrain.kind!r}; valid: "
+                         f"{', '.join(terrain.TERRAINS)}")
+    return out
 
 
 def argument_parser(**kwargs: Any) -> Any:
@@ -543,6 +578,9 @@ def build_parser(prog: str = "eval.py") -> Any:
                         help="also write the result (and per-trial values) as JSON")
     parser.add_argument("--video", metavar="OUT.mp4", default=None,
                         help=f"also render the first {RECORD_TRIALS} trials to an MP4")
+    parser.add_argument("overrides", nargs="*", metavar="env.KEY=VALUE",
+                        help="evaluation-world settings changed from the run's config "
+                             "(below)")
     return parser
 
 
@@ -554,7 +592,11 @@ def main(argv: list[str] | None = None, prog: str = "eval.py") -> int:
     import sys
 
     parser = build_parser(prog)
-    args = parser.parse_args(argv)
+    args = parser.parse_intermixed_args(argv)
+    try:
+        check_env_overrides(args.overrides)
+    except ValueError as e:
+        parser.error(str(e))
     for flag, out in (("--json", args.json), ("--video", args.video)):
         if out is not None and not pathlib.Path(out).absolute().parent.is_dir():
             parser.error(f"{flag}: folder {pathlib.Path(out).absolute().parent} does not exist")
@@ -565,6 +607,10 @@ def main(argv: list[str] | None = None, prog: str = "eval.py") -> int:
         _, step = training.find_checkpoint(args.path)
     except CheckpointError as e:
         parser.error(str(e))
+    try:
+        cfg = with_env_overrides(cfg, args.overrides)
+    except ValueError as e:
+        parser.error(str(e))
     if args.video:
         from mjx_biped import render
 
@@ -574,7 +620,8 @@ def main(argv: list[str] | None = None, prog: str = "eval.py") -> int:
             parser.error(f"--video: {e}")
     env = eval_env_for(cfg, args.difficulty)
     print(f"evaluating {args.path} (step {step:,}) on {cfg.env.terrain.kind}: {args.trials} "
-          f"trials, time limit {env.cfg.termination.time_limit:.0f} s", file=sys.stderr,
+          f"trials, time limit {env.cfg.termination.time_limit:.0f} s"
+          + (f", with {' '.join(args.overrides)}" if args.overrides else ""), file=sys.stderr,
           flush=True)
     result = evaluate(policy, env, trials=args.trials, difficulty=args.difficulty,
                       perturb=args.perturb, seed=args.seed, guide=args.guide)
@@ -583,7 +630,8 @@ def main(argv: list[str] | None = None, prog: str = "eval.py") -> int:
         out = pathlib.Path(args.json)
         tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
         tmp.write_text(json.dumps({"checkpoint": str(args.path), "step": step,
-                                   **public(result)}, indent=2) + "\n")
+                                   "overrides": list(args.overrides), **public(result)},
+                                  indent=2) + "\n")
         os.replace(tmp, out)
         print(f"json: {out}")
     if args.video:

@@ -22,6 +22,13 @@ BASE_BODY = "base"
 ROOT_JOINT = "root"
 TERRAIN_GEOM = "terrain"
 TERRAIN_HFIELD = "terrain"
+# Visual geoms of each leg whose long axis is probed against the terrain (the soles alone
+# collide): a thigh, shank or foot box with its axis inside the ground is a fall
+# (TerminationConfig.leg_in_terrain).
+LEG_PROBE_GEOMS = tuple(f"{s}_{part}" for s in SIDES for part in ("thigh", "shank", "foot"))
+# m between probe points along an axis: half the thinnest terrain feature a leg could pass
+# through (a hurdle bar is 8 cm thick along the path), so a leg crossing one has a point in it.
+PROBE_SPACING = 0.04
 
 
 def model_dir(override: str = "") -> pathlib.Path:
@@ -36,6 +43,36 @@ def _id(model: mujoco.MjModel, kind: mujoco.mjtObj, name: str) -> int:
     if i < 0:
         raise ValueError(f"the model has no {kind.name[6:].lower()} named {name!r}")
     return i
+
+
+def probe_points(model: mujoco.MjModel, names: tuple[str, ...] = LEG_PROBE_GEOMS,
+                 spacing: float = PROBE_SPACING) -> tuple[np.ndarray, np.ndarray]:
+    """Points at most `spacing` apart along the long axis of each named geom, end to end.
+
+    A capsule's or cylinder's axis is its frame's z (half-length size[1]); a box's is its
+    longest half-extent. Returns the geom id of each point and the point in that geom's frame;
+    `sensing.probe_world` places them. The axis lies a radius (a half-thickness) inside the
+    geom's surface, so an axis point below the ground is a geom deep in it, never a graze.
+    """
+    ids, local = [], []
+    for name in names:
+        g = _id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
+        size, kind = model.geom_size[g], int(model.geom_type[g])
+        if kind in (int(mujoco.mjtGeom.mjGEOM_CAPSULE), int(mujoco.mjtGeom.mjGEOM_CYLINDER)):
+            axis = 2
+            half = size[1]
+        elif kind == int(mujoco.mjtGeom.mjGEOM_BOX):
+            axis = int(np.argmax(size))
+            half = size[axis]
+        else:
+            raise ValueError(f"geom {name!r}: probe points need a capsule, cylinder or box, "
+                             f"not {mujoco.mjtGeom(kind).name[7:].lower()}")
+        n = int(np.ceil(2 * half / spacing)) + 1
+        pts = np.zeros((n, 3))
+        pts[:, axis] = np.linspace(-half, half, n)
+        ids.append(np.full(n, g, np.int32))
+        local.append(pts)
+    return np.concatenate(ids), np.concatenate(local).astype(np.float32)
 
 
 def foot_geoms(model: mujoco.MjModel) -> tuple[np.ndarray, ...]:
@@ -65,6 +102,8 @@ class Robot:
     hip_below_base: float  # m, hip-pitch axis below the base origin (standing straight)
     hip_lateral: float  # m, hip offset from the base's centre plane
     mass: float  # kg, the whole robot
+    probe_geoms: np.ndarray  # (P,) geom id of each leg probe point (LEG_PROBE_GEOMS)
+    probe_local: np.ndarray  # (P, 3) the point in its geom's frame, on the geom's long axis
 
     @property
     def leg_length(self) -> float:
@@ -92,6 +131,7 @@ def resolve(model: mujoco.MjModel) -> Robot:
     sole_z = model.geom_pos[soles[0]][2] - model.geom_size[soles[0]][0]
     hip = abs(body_pos("right_hip_yaw_link")[2] + body_pos("right_hip_roll_link")[2]
               + body_pos("right_thigh")[2])
+    probes = probe_points(model)
     return Robot(
         base_body=base,
         root_qpos=int(model.jnt_qposadr[root]),
@@ -110,4 +150,6 @@ def resolve(model: mujoco.MjModel) -> Robot:
         hip_below_base=float(hip),
         hip_lateral=float(abs(body_pos("right_hip_yaw_link")[1])),
         mass=float(model.body_subtreemass[base]),
+        probe_geoms=probes[0],
+        probe_local=probes[1],
     )

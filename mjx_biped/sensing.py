@@ -60,6 +60,11 @@ def sole_contacts(data: mjx.Data, sole_geoms: jax.Array) -> jax.Array:
     return jnp.any(is_sole & touching[:, None], axis=0)
 
 
+def probe_world(data: mjx.Data, geoms: jax.Array, local: jax.Array) -> jax.Array:
+    """(P, 3) world positions of points fixed in geoms (robot.probe_points)."""
+    return data.geom_xpos[geoms] + jnp.einsum("pij,pj->pi", data.geom_xmat[geoms], local)
+
+
 def geometric_contacts(sole_xyz: jax.Array, ground: jax.Array, radius: float) -> jax.Array:
     """(8,) bool from geometry alone: each sole sphere's bottom within CONTACT_DISTANCE of the
     terrain height under it (used at spawn, before any collision pass has run)."""

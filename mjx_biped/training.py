@@ -627,6 +627,7 @@ def report_row(step: int, episode: dict, levels: dict | None, ev: dict | None,
         row["eval/success_rate"] = ev["success_rate"]
         row["eval/fall_rate"] = ev["fall_rate"]
         row["eval/fall_pit_rate"] = ev["fall_pit_rate"]
+        row["eval/fall_leg_rate"] = ev["fall_leg_rate"]
         row["eval/trials"] = ev["trials"]
         row["eval/seconds"] = round(ev["seconds"], 3)
     return row

@@ -74,7 +74,7 @@ def test_summary_numbers() -> None:
     trials = evaluation.Trials(
         distance_frac=fracs, distance=fracs * 20, success=np.array([0, 0, 1, 0], bool),
         fall=np.array([1, 1, 0, 0], bool), fall_pit=np.array([0, 1, 0, 0], bool),
-        timeout=np.array([0, 0, 0, 1], bool), nonfinite=np.zeros(4, bool),
+        fall_leg=np.array([1, 0, 0, 0], bool), timeout=np.array([0, 0, 0, 1], bool), nonfinite=np.zeros(4, bool),
         steps=np.array([10, 20, 30, 40]), variant=np.zeros(4, int),
         poses=np.zeros((3, 2, 19)), frames=np.ones(3, int))
     s = evaluation.summarize(trials)
@@ -82,7 +82,7 @@ def test_summary_numbers() -> None:
     half = 1.96 * np.std(100 * fracs, ddof=1) / 2
     assert s["distance_pct_ci95"] == pytest.approx([43.75 - half, 43.75 + half])
     assert (s["success_rate"], s["fall_rate"], s["timeout_rate"]) == (0.25, 0.5, 0.25)
-    assert s["fall_pit_rate"] == 0.25
+    assert s["fall_pit_rate"] == 0.25 and s["fall_leg_rate"] == 0.25
     assert s["histogram"] == [1, 0, 1, 0, 0, 1, 0, 0, 0, 1]
     assert s["histogram_text"] == "0% |█ █  █   █| 100%"
     assert s["distance_m"] == pytest.approx(8.75)
@@ -107,6 +107,24 @@ def test_eval_env_layout_and_time_limit() -> None:
         evaluation.Evaluator(env, 1).levels(10, 0.0, 0.0)
 
 
+
+
+def test_env_overrides_change_the_world_not_the_observation() -> None:
+    cfg = TrainConfig()
+    assert cfg.env.termination.leg_in_terrain
+    out = evaluation.with_env_overrides(cfg, ["env.termination.leg_in_terrain=false",
+                                              "env.terrain.kind=hurdles"])
+    assert not out.env.termination.leg_in_terrain and out.env.terrain.kind == "hurdles"
+    assert out.ppo == cfg.ppo and out.env.depth == cfg.env.depth
+    assert evaluation.with_env_overrides(cfg, []) == cfg
+    for bad, words in ((["ppo.num_envs=8"], "env.KEY=VALUE"), (["env.termination"], "env.KEY"),
+                       (["env.depth.far=3"], "observes"),
+                       (["env.path_obs.lookahead=(1.0,)"], "observes"),
+                       (["env.terrain.kind=moon"], "flat, gaps, hurdles, stairs, steps"),
+                       (["env.termination.nope=1"], "TerminationConfig has"),
+                       (["env.termination.leg_in_terrain=maybe"], "bool")):
+        with pytest.raises(ValueError, match=words):
+            evaluation.with_env_overrides(cfg, bad)
 
 
 def test_load_policy_rejects_missing_unfinished_and_corrupt(tmp_path: pathlib.Path) -> None:

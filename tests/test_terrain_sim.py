@@ -23,6 +23,7 @@ from collections.abc import Callable
 import jax
 import jax.numpy as jnp
 import mujoco
+from mujoco import mjx
 import numpy as np
 import pytest
 from brax.envs.base import State
@@ -150,12 +151,14 @@ def on_tile(state: State, row: int, v: int, grid: terrain.TerrainGrid) -> State:
     return state.replace(info={**state.info, "env": info})
 
 
-def placed(rest: BipedEnv, state: State, xy: np.ndarray, yaw: float) -> State:
+def placed(rest: BipedEnv, state: State, xy: np.ndarray, yaw: float,
+           ground: float | None = None) -> State:
     """`state` with the robot in the standing pose, at rest, at world xy facing yaw, its
-    soles on the surface under the base."""
+    soles on the surface under the base (or at height `ground`)."""
     r = rest.robot
     qpos = np.array(state.pipeline_state.qpos, np.float64)
-    ground = float(rest.grid.height_at(xy[0], xy[1]))
+    if ground is None:
+        ground = float(rest.grid.height_at(xy[0], xy[1]))
     qpos[r.root_qpos: r.root_qpos + 3] = [xy[0], xy[1], ground + rest.nominal_height]
     qpos[r.root_qpos + 3: r.root_qpos + 7] = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
     qpos[r.joint_qpos] = np.asarray(rest.trajectory[0])
@@ -238,7 +241,7 @@ def hold(rest_env: BipedEnv) -> Callable[[list], dict]:
             s = jax.vmap(rest_env.step)(s, jnp.zeros((BATCH, rest_env.action_size)))
             rec = {"qpos": s.pipeline_state.qpos, "contact": s.info["env"].contact,
                    "done": s.done, "success": s.metrics["success"],
-                   "fall": s.metrics["fall"],
+                   "fall": s.metrics["fall"], "fall_leg": s.metrics["fall_leg"],
                    "distance": s.metrics["distance"],
                    "distance_frac": s.metrics["distance_frac"]}
             return s, rec
@@ -385,6 +388,58 @@ def test_soles_rest_anywhere_within_a_cell(rest_env: BipedEnv, spawns: State,
     in_contact = rec["contact"][-1].sum(axis=-1)
     assert np.all(in_contact == 8), f"soles in contact at rest: {in_contact.tolist()}"
     assert gap.min() >= -0.01, f"a sole sank {-gap.min() * 1000:.1f} mm"
+
+
+def _first_bar(grid: terrain.TerrainGrid, row: int, v: int) -> tuple[float, float]:
+    """World x of the centre of the first hurdle bar on tile (row, v)'s centreline, and the
+    centreline's y there (hurdle corridors run along +x)."""
+    path = real_path(grid, row, v)
+    x = np.arange(path[0, 0], path[-1, 0], 0.005)
+    y = np.interp(x, path[:, 0], path[:, 1])
+    high = grid.height_at(x, y) > terrain.artifact_size("hurdles", D) / 2
+    first = np.flatnonzero(high)
+    run = first[: np.argmax(np.diff(first) > 1)] if np.any(np.diff(first) > 1) else first
+    return float(x[run].mean()), float(y[run[0]])
+
+
+def _foot_x(rest: BipedEnv, state: State) -> float:
+    """World x of the right foot box's centre in a placed state (plain MuJoCo)."""
+    m = rest.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:] = np.asarray(state.pipeline_state.qpos)
+    mujoco.mj_kinematics(m, d)
+    return float(d.geom_xpos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "right_foot")][0])
+
+
+def test_a_foot_astride_a_hurdle_bar_is_a_fall(rest_env: BipedEnv, spawns: State,
+                                               hold: Callable) -> None:
+    # Only the soles collide, so a standing robot can be put with a 38 cm bar between the
+    # front and back soles of its feet, through the foot boxes and shanks, its soles on the
+    # corridor floor: no contact notices, the leg probes do. The same robot a step before
+    # the bar, and on every other terrain (test_soles_rest_on_every_terrain_without_sinking),
+    # is not a fall.
+    grid, row = rest_env.grid, KINDS.index("hurdles")
+    bar_x, bar_y = _first_bar(grid, row, 0)
+    floor = float(grid.height_at(bar_x - 0.5, bar_y))
+    assert floor == pytest.approx(0.0, abs=1e-6)
+    starts = []
+    for dx in (0.0, -0.45):  # the bar under the right foot's centre; 45 cm before it
+        s = placed(rest_env, template(spawns, grid, "hurdles", 0), np.array([bar_x, bar_y]),
+                   0.0, ground=floor)
+        shift = bar_x + dx - _foot_x(rest_env, s)
+        s = placed(rest_env, s, np.array([bar_x + shift, bar_y]), 0.0, ground=floor)
+        starts.append(s)
+    astride, before = starts
+    soles = sole_bottoms(rest_env, np.asarray(astride.pipeline_state.qpos))
+    under = grid.height_at(soles[:, 0], soles[:, 1])
+    assert np.all(np.abs(soles[:, 2] - floor) < 1e-3) and np.all(np.abs(under - floor) < 1e-6)
+    assert abs(_foot_x(rest_env, astride) - bar_x) < 1e-4  # qpos is float32
+    rec = hold(starts + [before] * (BATCH - 2))
+    assert rec["done"][0, 0] == 1 and rec["fall"][0, 0] == 1 and rec["fall_leg"][0, 0] == 1
+    assert np.all(rec["done"][:, 1:] == 0) and np.all(rec["fall_leg"][:, 1:] == 0)
+    # The check itself, on the placed states' kinematics, before any physics step.
+    kin = jax.jit(lambda d: rest_env.leg_in_terrain(mjx.kinematics(rest_env.mjx_model, d)))
+    assert bool(kin(astride.pipeline_state)) and not bool(kin(before.pipeline_state))
 
 
 # --------------------------------------------------------------------------- 3. respawn pose
