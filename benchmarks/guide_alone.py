@@ -8,6 +8,9 @@ over. For each terrain and f, `--trials` episodes on the training layout at `--d
 `--perturb`), zero actions, report the success rate and the mean percentage of the path.
 
     python benchmarks/guide_alone.py --terrain flat stairs --guide 1 0.65 0.42 0.27 0.18 0.12
+
+EnvConfig overrides after the options change the world, e.g.
+`termination.leg_in_terrain=false` for the rules before legs inside the terrain were falls.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ import jax.numpy as jnp
 HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))  # throughput.run_meta / write_rows
 
+from mjx_biped import config as config_lib  # noqa: E402
 from mjx_biped import evaluation, terrain  # noqa: E402
 from mjx_biped.config import EnvConfig  # noqa: E402
 
@@ -45,11 +49,16 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--trials", type=evaluation.arg_positive_int, default=32)
     parser.add_argument("--seed", type=evaluation.arg_seed, default=0)
     parser.add_argument("--json", default=None, help="write the rows here (atomically)")
-    args = parser.parse_args(argv)
-    cfg = EnvConfig()
+    parser.add_argument("overrides", nargs="*", metavar="KEY=VALUE",
+                        help="EnvConfig overrides, e.g. termination.leg_in_terrain=false")
+    args = parser.parse_intermixed_args(argv)
+    try:
+        cfg = config_lib.with_overrides(EnvConfig(), args.overrides)
+    except ValueError as e:
+        parser.error(str(e))
     perturb = cfg.perturb.initial_magnitude if args.perturb is None else args.perturb
     meta, rows = run_meta(), []
-    print(f"{'terrain':8} {'guide':>6} {'success':>8} {'distance %':>10}")
+    print(f"{'terrain':8} {'guide':>6} {'success':>8} {'distance %':>10} {'leg falls':>9}")
     for kind in args.terrain:
         env = evaluation.make_eval_env(kind, args.difficulty, cfg, n_variants=4,
                                        time_limit=cfg.termination.time_limit, layout="train")
@@ -60,7 +69,7 @@ def main(argv: list[str] | None = None) -> int:
             rows.append({"terrain": kind, "difficulty": args.difficulty, "guide": f,
                          "perturb": perturb, **evaluation.public(result)})
             print(f"{kind:8} {f:6.3f} {result['success_rate']:8.2f} "
-                  f"{result['distance_pct']:10.1f}", flush=True)
+                  f"{result['distance_pct']:10.1f} {result['fall_leg_rate']:9.2f}", flush=True)
             if args.json:
                 write_rows(args.json, meta, rows)
     return 0
