@@ -320,18 +320,62 @@ class Evaluator:
 # Summaries.
 
 
+# Student's t, two-sided 95% (the 0.975 quantile), by degrees of freedom 1..30; beyond, the
+# expansion 1.96 + 2.37/df + 2.8/df^2 (within 0.001 of the table at 30 and of the true 2.021
+# at 40).
+_T975 = (12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228, 2.201, 2.179,
+         2.160, 2.145, 2.131, 2.120, 2.110, 2.101, 2.093, 2.086, 2.080, 2.074, 2.069, 2.064,
+         2.060, 2.056, 2.052, 2.048, 2.045, 2.042)
+
+
+def t975(df: int) -> float:
+    """The two-sided 95% quantile of Student's t with `df` degrees of freedom."""
+    if df < 1:
+        raise ValueError(f"degrees of freedom must be >= 1, got {df}")
+    return _T975[df - 1] if df <= len(_T975) else 1.96 + 2.37 / df + 2.8 / df ** 2
+
+
+def mean_ci95(pct: np.ndarray, sample: np.ndarray) -> tuple[float, float, str]:
+    """The mean of `pct` and its 95% half-width, clustered by terrain `sample`; how it was got.
+
+    Trials on one terrain sample are not independent: without perturbations a deterministic
+    policy walks every trial of a sample identically, so 64 trials over 4 samples are 4
+    walks. With two or more samples the interval comes from the spread of the per-sample
+    means (the cluster-robust standard error, Student's t with samples - 1 degrees of
+    freedom); with one sample, from the trials (normal approximation), which says nothing
+    of other samples.
+    """
+    pct = np.asarray(pct, np.float64)
+    sample = np.asarray(sample)
+    mean = float(pct.mean())
+    groups = np.unique(sample)
+    k = len(groups)
+    if k >= 2:
+        n_g = np.array([np.sum(sample == g) for g in groups], np.float64)
+        m_g = np.array([pct[sample == g].mean() for g in groups])
+        se = math.sqrt(np.sum(n_g ** 2 * (m_g - mean) ** 2) * k / (k - 1)) / pct.size
+        return mean, t975(k - 1) * se, f"{k} terrain samples"
+    std = float(pct.std(ddof=1)) if pct.size > 1 else 0.0
+    return mean, 1.96 * std / math.sqrt(pct.size), "trials, one terrain sample"
+
+
 def summarize(trials: Trials) -> dict:
     """Mean distance percentage with a 95% confidence interval, outcome rates, histogram."""
     pct = 100.0 * np.asarray(trials.distance_frac, np.float64)
     n = pct.size
-    mean = float(pct.mean())
+    mean, half, ci_over = mean_ci95(pct, trials.variant)
     std = float(pct.std(ddof=1)) if n > 1 else 0.0
-    half = 1.96 * std / math.sqrt(n)  # normal approximation of the mean's sampling spread
+    # Trials that ended alike (sample, length, distance): how many different walks there were.
+    distinct = len({(int(v), int(t), round(float(x), 6))
+                    for v, t, x in zip(trials.variant, trials.steps, pct)})
     counts = histogram(pct)
     return {
         "distance_pct": mean,
         "distance_pct_ci95": [max(0.0, mean - half), min(100.0, mean + half)],
+        "distance_pct_ci_over": ci_over,
         "distance_pct_std": std,
+        "terrain_samples": int(len(np.unique(trials.variant))),
+        "distinct_trials": distinct,
         "success_rate": float(np.mean(trials.success)),
         "fall_rate": float(np.mean(trials.fall)),
         "fall_pit_rate": float(np.mean(trials.fall_pit)),
@@ -370,7 +414,9 @@ def format_summary(result: dict) -> str:
             + f", {result['trials']} trials")
     return "\n".join([
         head,
-        f"distance: {result['distance_pct']:.1f}% of the path (95% CI {lo:.1f}-{hi:.1f}%)",
+        f"distance: {result['distance_pct']:.1f}% of the path (95% CI {lo:.1f}-{hi:.1f}% over "
+        f"{result.get('distance_pct_ci_over', 'trials')}; "
+        f"{result.get('distinct_trials', result['trials'])} distinct of {result['trials']} trials)",
         f"success: {100 * result['success_rate']:.1f}%   fall: {100 * result['fall_rate']:.1f}%"
         f" ({100 * result['fall_pit_rate']:.1f}% into a pit or off the path,"
         f" {100 * result.get('fall_leg_rate', 0.0):.1f}% a leg inside the terrain)"
@@ -454,8 +500,11 @@ def public(result: dict) -> dict:
 EVAL_EPILOG = """\
 The metric is the paper's: the mean over trials of the distance travelled along the path,
 as a percentage of the path's length (the env's distance_frac at the end of each episode),
-with a 95% confidence interval (normal approximation), the success rate (reached the end of
-the path) and a histogram of the per-trial percentages in 10% bins. Trials run in parallel
+with a 95% confidence interval, the success rate (reached the end of the path) and a
+histogram of the per-trial percentages in 10% bins. The interval comes from the spread
+between the terrain samples' means (Student's t): a deterministic policy walks every trial
+of one sample alike unless perturbations differ, so the trials of a sample are not
+independent, and the line says how many distinct walks the trials were. Trials run in parallel
 on the evaluation layout (seven artifacts, `eval_variants` random samples of the terrain),
 deterministic policy, no guide forces; --perturb adds random pushes of magnitude p.
 

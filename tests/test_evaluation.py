@@ -89,6 +89,44 @@ def test_summary_numbers() -> None:
     assert evaluation.histogram(np.array([100.0, 99.9, 0.0, 10.0])) == [1, 1] + [0] * 7 + [2]
 
 
+def test_the_interval_counts_terrain_samples_not_copies_of_a_walk() -> None:
+    # 64 trials over 4 samples, each sample's 16 trials one identical walk (a deterministic
+    # policy without perturbations): the interval is that of 4 numbers, not of 64.
+    walks = np.array([20.0, 40.0, 60.0, 80.0])
+    variant = np.repeat(np.arange(4), 16)
+    pct = walks[variant]
+    mean, half, over = evaluation.mean_ci95(pct, variant)
+    assert mean == pytest.approx(50.0) and over == "4 terrain samples"
+    assert half == pytest.approx(3.182 * np.std(walks, ddof=1) / 2)  # t(3), sqrt(4) samples
+    naive = 1.96 * np.std(pct, ddof=1) / 8
+    assert half > 3 * naive
+    # Unequal trial counts: the mean stays the trials' mean, the samples weigh by their trials.
+    pct2, var2 = np.array([10.0, 10.0, 10.0, 50.0]), np.array([0, 0, 0, 1])
+    mean2, half2, _ = evaluation.mean_ci95(pct2, var2)
+    assert mean2 == pytest.approx(20.0)
+    se = np.sqrt((9 * 10.0 ** 2 + 1 * 30.0 ** 2) * 2) / 4
+    assert half2 == pytest.approx(12.706 * se)
+    # One sample: the trials are all there is (normal approximation).
+    _, half1, over1 = evaluation.mean_ci95(np.array([10.0, 30.0]), np.zeros(2))
+    assert half1 == pytest.approx(1.96 * np.std([10.0, 30.0], ddof=1) / np.sqrt(2))
+    assert over1.startswith("trials")
+    assert evaluation.t975(30) == 2.042 and abs(evaluation.t975(40) - 2.021) < 1e-3
+    with pytest.raises(ValueError, match=">= 1"):
+        evaluation.t975(0)
+    trials = evaluation.Trials(
+        distance_frac=pct / 100, distance=pct, success=np.zeros(64, bool),
+        fall=np.ones(64, bool), fall_pit=np.zeros(64, bool), fall_leg=np.zeros(64, bool),
+        timeout=np.zeros(64, bool), nonfinite=np.zeros(64, bool),
+        steps=(pct * 10).astype(int), variant=variant, poses=np.zeros((3, 2, 19)),
+        frames=np.ones(3, int))
+    s = evaluation.summarize(trials)
+    assert s["terrain_samples"] == 4 and s["distinct_trials"] == 4
+    assert s["distance_pct_ci95"] == pytest.approx([50.0 - half, 50.0 + half])
+    text = evaluation.format_summary({**s, "terrain": "flat", "difficulty": 10, "perturb": 0.0,
+                                      "guide": 0.0, "trials": 64})
+    assert "over 4 terrain samples; 4 distinct of 64 trials" in text
+
+
 def test_eval_env_layout_and_time_limit() -> None:
     env = evaluation.make_eval_env("stairs", 12, FAST, n_variants=2)
     assert env.cfg.terrain.layout == "eval" and env.grid.tile_shape == terrain.tile_shape("eval")
