@@ -1,0 +1,126 @@
+"""How deep a policy's soles go into the terrain, and when a leg is first inside it.
+
+Rolls a committed policy out on the evaluation layout with the leg check off
+(`termination.leg_in_terrain=false`, the rules it may have been trained under) and probes
+every control step: the deepest any sole sphere's bottom gets below the heightfield surface
+under its centre, the first step (and path percentage) at which a thigh, shank or foot box
+axis is inside the terrain (`BipedEnv.leg_in_terrain`), and where each trial ends.
+
+    python benchmarks/sole_depth.py benchmarks/policies/stairs_cpu_path_command --trials 16
+    python benchmarks/sole_depth.py benchmarks/policies/stairs_cpu_path_command env.sim.substeps=4
+
+env.KEY=VALUE settings change the world as in eval.py.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+HERE = pathlib.Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))  # throughput.run_meta
+
+from mjx_biped import evaluation  # noqa: E402
+
+
+def probe_rollout(policy: evaluation.Policy, env: evaluation.BipedEnv, trials: int,
+                  difficulty: int, seed: int) -> dict:
+    """Per trial: deepest sole (cm below the surface), first step and % with a leg inside,
+    % at the end (the episode as the env's own termination ends it)."""
+    r = env.robot
+    k_reset, k_act = jax.random.split(jax.random.PRNGKey(seed))
+    levels = evaluation.fixed_levels(trials, difficulty, 0.0, 0.0)
+    state = jax.jit(jax.vmap(env.reset_at))(jax.random.split(k_reset, trials), levels)
+
+    def probe(data):
+        soles = data.geom_xpos[r.sole_geoms]
+        gap = soles[:, 2] - r.sole_radius - env._ground(soles[:, :2])
+        return jnp.min(gap), env.leg_in_terrain(data)
+
+    @jax.jit
+    def step(s, key):
+        s = jax.vmap(lambda s, a: env.step(s, a, render=False))(
+            s, policy.apply(policy.params, s.obs, key))
+        gap, leg = jax.vmap(probe)(s.pipeline_state)
+        return s, gap, leg
+
+    done = np.zeros(trials, bool)
+    deepest = np.zeros(trials)
+    first_step = np.full(trials, -1)
+    first_pct = np.full(trials, np.nan)
+    end_pct = np.zeros(trials)
+    key = k_act
+    for t in range(env.cfg.episode_steps):
+        key, k = jax.random.split(key)
+        state, gap, leg = step(state, k)
+        gap, leg = np.asarray(gap), np.asarray(leg)
+        pct = 100.0 * np.asarray(state.metrics["distance_frac"])
+        live = ~done
+        deepest = np.where(live, np.minimum(deepest, gap), deepest)
+        hit = live & leg & (first_step < 0)
+        first_step[hit], first_pct[hit] = t, pct[hit]
+        end_pct = np.where(live, pct, end_pct)
+        done |= np.asarray(state.done) > 0
+        if done.all():
+            break
+    variant = np.asarray(state.info["env"].variant)
+    return {"variant": variant.tolist(), "deepest_sole_cm": np.round(-100 * deepest, 2).tolist(),
+            "first_leg_step": first_step.tolist(),
+            "distance_pct_at_first_leg": [None if np.isnan(x) else round(float(x), 1)
+                                          for x in first_pct],
+            "distance_pct_at_end": np.round(end_pct, 1).tolist()}
+
+
+def main(argv: list[str] | None = None) -> int:
+    from throughput import run_meta
+
+    parser = evaluation.argument_parser(prog="sole_depth.py", description=__doc__.split("\n")[0])
+    parser.add_argument("path", metavar="RUN_DIR_OR_CHECKPOINT")
+    parser.add_argument("--difficulty", type=evaluation.arg_difficulty, default=10)
+    parser.add_argument("--trials", type=evaluation.arg_positive_int, default=16)
+    parser.add_argument("--seed", type=evaluation.arg_seed, default=0)
+    parser.add_argument("--json", default=None, help="write the result here (atomically)")
+    parser.add_argument("overrides", nargs="*", metavar="env.KEY=VALUE")
+    args = parser.parse_intermixed_args(argv)
+    overrides = ["env.termination.leg_in_terrain=false", *args.overrides]
+    try:
+        evaluation.check_env_overrides(overrides)
+    except ValueError as e:
+        parser.error(str(e))
+    if args.json and not pathlib.Path(args.json).absolute().parent.is_dir():
+        parser.error(f"--json: folder {pathlib.Path(args.json).absolute().parent} does not exist")
+    try:
+        policy, cfg = evaluation.load_policy(args.path)
+        cfg = evaluation.with_env_overrides(cfg, overrides)
+    except (evaluation.CheckpointError, ValueError) as e:
+        parser.error(str(e))
+    env = evaluation.eval_env_for(cfg, args.difficulty)
+    out = {"meta": run_meta(), "checkpoint": args.path, "difficulty": args.difficulty,
+           "trials": args.trials, "seed": args.seed, "overrides": overrides,
+           **probe_rollout(policy, env, args.trials, args.difficulty, args.seed)}
+    walks = sorted({(v, d, e) for v, d, e in zip(out["variant"], out["deepest_sole_cm"],
+                                                 out["distance_pct_at_end"])})
+    print(f"{len(walks)} distinct walks of {args.trials} trials")
+    print(f"deepest sole below the surface: {min(out['deepest_sole_cm']):.1f}-"
+          f"{max(out['deepest_sole_cm']):.1f} cm")
+    legs = [x for x in out["distance_pct_at_first_leg"] if x is not None]
+    print(f"a leg inside the terrain in {len(legs)} of {args.trials} trials"
+          + (f", first at {min(legs):.1f}-{max(legs):.1f}% of the path" if legs else "")
+          + f"; trials end at {min(out['distance_pct_at_end']):.1f}-"
+            f"{max(out['distance_pct_at_end']):.1f}%")
+    if args.json:
+        path = pathlib.Path(args.json)
+        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+        tmp.write_text(json.dumps(out, indent=2) + "\n")
+        os.replace(tmp, path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
