@@ -1,7 +1,7 @@
 """How deep a policy's soles go into the terrain, and when a leg is first inside it.
 
 Rolls a committed policy out on the evaluation layout with the leg check off
-(`termination.leg_in_terrain=false`, the rules it may have been trained under) and probes
+(`termination.leg_in_terrain=false`, so that a leg inside does not end the trial) and probes
 every control step: the deepest any sole sphere's bottom gets below the heightfield surface
 under its centre, the first step (and path percentage) at which a thigh, shank or foot box
 axis is inside the terrain (`BipedEnv.leg_in_terrain`), and where each trial ends.

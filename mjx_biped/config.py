@@ -132,13 +132,17 @@ class TerminationConfig:
     max_lateral: float = 0.0  # m off the path centreline that ends it (0 = off; pits do it)
     time_limit: float = 20.0  # s per episode
     end_margin: float = 0.0  # m before the path end that already counts as reaching it
-    # A thigh, shank or foot box with its long axis inside the terrain is a fall. Only the
-    # sole spheres collide (a few small contact geoms keep MJX fast), so without this a
-    # shank passes through a hurdle bar and a foot lands astride one, the bar through its
-    # box between the soles: no robot can, and the paper's (every link colliding) could
-    # not. Off reproduces runs before it existed (benchmarks/RESULTS.md, "Legs inside the
-    # terrain").
-    leg_in_terrain: bool = True
+    # A thigh, shank or foot box with its long axis more than leg_depth inside the terrain
+    # is a fall. Only the sole spheres collide (a few small contact geoms keep MJX fast), so
+    # without this a shank passes through a hurdle bar and a foot lands astride one, the
+    # bar through its box between the soles: no robot can, and the paper's (every link
+    # colliding) could not. Off by default for now: under a flailing policy the soft sole
+    # contacts sink far enough into flat ground for a foot box's end to dip below it, so at
+    # leg_depth 0 it also ends guided episodes on flat; the tolerance that tells sinking
+    # from passing through is not settled
+    # (benchmarks/RESULTS.md, "Legs inside the terrain").
+    leg_in_terrain: bool = False
+    leg_depth: float = 0.0  # m below the surface a probe point may be before it counts
 
 
 @dataclass(frozen=True)

@@ -412,13 +412,15 @@ class BipedEnv(Env):
         return {OBS_STATE: rs}
 
     def leg_in_terrain(self, data: mjx.Data) -> jax.Array:
-        """True when a leg probe point (a thigh, shank or foot box axis) is below the ground.
+        """True when a leg probe point (a thigh, shank or foot box axis) is more than
+        `termination.leg_depth` below the ground.
 
         The terrain is a heightfield, so a point is inside it exactly when it lies below the
         surface at its own (x, y).
         """
         pts = sensing.probe_world(data, self._probe_geoms, self._probe_local)
-        return jnp.any(pts[:, 2] < self._ground(pts[:, :2]))
+        depth = self._ground(pts[:, :2]) - pts[:, 2]
+        return jnp.any(depth > self.cfg.termination.leg_depth)
 
     def _row(self, difficulty: jax.Array) -> jax.Array:
         """Grid row holding `difficulty` (the nearest row if the grid lacks it)."""

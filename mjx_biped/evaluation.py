@@ -509,7 +509,7 @@ on the evaluation layout (seven artifacts, `eval_variants` random samples of the
 deterministic policy, no guide forces; --perturb adds random pushes of magnitude p.
 
 env.KEY=VALUE overrides change the evaluation world against the run's own config.json, e.g.
-`env.termination.leg_in_terrain=false` for the rules of runs trained before that check, or
+`env.termination.leg_in_terrain=true` to judge a policy with the leg check, or
 `env.terrain.kind=stairs` for a policy on another terrain; keys that change what the policy
 observes (env.depth.*, env.path_obs.*) are refused.
 """
@@ -524,7 +524,7 @@ def check_env_overrides(overrides: list[str]) -> None:
         key = item.split("=", 1)[0].strip()
         if "=" not in item or not key.startswith("env."):
             raise ValueError(f"override {item!r} is not an env.KEY=VALUE setting "
-                             f"(e.g. env.termination.leg_in_terrain=false)")
+                             f"(e.g. env.termination.leg_in_terrain=true)")
         section = key.split(".")[1] if key.count(".") >= 1 else ""
         if section in _OBS_SECTIONS:
             raise ValueError(f"override {item!r} would change what the policy observes "

@@ -81,7 +81,7 @@ EVAL_CASES = [
     (["{existing}"], ["no finished checkpoint"]),
     (["{corrupt}", "--json", "{tmp}/out.json"], ["cannot read checkpoint"]),
     (["{corrupt}", "--json", "{tmp}/missing/out.json"], ["--json", "does not exist"]),
-    (["{corrupt}", "ppo.num_envs=8"], ["env.KEY=VALUE", "leg_in_terrain=false"]),
+    (["{corrupt}", "ppo.num_envs=8"], ["env.KEY=VALUE", "leg_in_terrain=true"]),
     (["{corrupt}", "--trials", "4", "env.termination"], ["env.KEY=VALUE"]),
     (["{corrupt}", "env.depth.enabled=false"], ["observes", "env.depth"]),
     (["{corrupt}", "env.path_obs.lookahead=()"], ["observes", "env.path_obs"]),

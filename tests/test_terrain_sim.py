@@ -52,7 +52,11 @@ def _without_depth(cfg: EnvConfig) -> EnvConfig:
     return cfg
 
 
-BASE_CFG = _without_depth(EnvConfig())
+# With the leg check on (off by default), so that the standing tests show it never fires on
+# a robot at rest, and the hurdle test that it does on one astride a bar.
+BASE_CFG = dataclasses.replace(
+    _without_depth(EnvConfig()),
+    termination=dataclasses.replace(EnvConfig().termination, leg_in_terrain=True))
 REST_CFG = dataclasses.replace(
     BASE_CFG, goal_speed=0.0, gait=GaitConfig(step_length=0.0, foot_lift=0.0))
 
