@@ -26,7 +26,7 @@ import numpy as np
 HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))  # throughput.run_meta
 
-from mjx_biped import evaluation  # noqa: E402
+from mjx_biped import evaluation, paths  # noqa: E402
 
 
 def probe_rollout(policy: evaluation.Policy, env: evaluation.BipedEnv, trials: int,
@@ -40,7 +40,9 @@ def probe_rollout(policy: evaluation.Policy, env: evaluation.BipedEnv, trials: i
 
     def probe(data):
         soles = data.geom_xpos[r.sole_geoms]
-        gap = soles[:, 2] - r.sole_radius - env._ground(soles[:, :2])
+        under = paths.ground_height(env.tables.heights, env.tables.cell, env.tables.origin,
+                                    soles[:, :2])
+        gap = soles[:, 2] - r.sole_radius - under
         return jnp.min(gap), env.leg_in_terrain(data)
 
     @jax.jit
