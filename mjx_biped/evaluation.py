@@ -415,11 +415,11 @@ def format_summary(result: dict) -> str:
     return "\n".join([
         head,
         f"distance: {result['distance_pct']:.1f}% of the path (95% CI {lo:.1f}-{hi:.1f}% over "
-        f"{result.get('distance_pct_ci_over', 'trials')}; "
-        f"{result.get('distinct_trials', result['trials'])} distinct of {result['trials']} trials)",
+        f"{result['distance_pct_ci_over']}; "
+        f"{result['distinct_trials']} distinct of {result['trials']} trials)",
         f"success: {100 * result['success_rate']:.1f}%   fall: {100 * result['fall_rate']:.1f}%"
         f" ({100 * result['fall_pit_rate']:.1f}% into a pit or off the path,"
-        f" {100 * result.get('fall_leg_rate', 0.0):.1f}% a leg inside the terrain)"
+        f" {100 * result['fall_leg_rate']:.1f}% a leg inside the terrain)"
         f"   timeout: {100 * result['timeout_rate']:.1f}%",
         f"histogram: {result['histogram_text']}  ({' '.join(map(str, result['histogram']))})",
     ])
@@ -525,7 +525,7 @@ def check_env_overrides(overrides: list[str]) -> None:
         if "=" not in item or not key.startswith("env."):
             raise ValueError(f"override {item!r} is not an env.KEY=VALUE setting "
                              f"(e.g. env.termination.leg_in_terrain=true)")
-        section = key.split(".")[1] if key.count(".") >= 1 else ""
+        section = key.split(".")[1]  # "env.depth.far" -> "depth"
         if section in _OBS_SECTIONS:
             raise ValueError(f"override {item!r} would change what the policy observes "
                              f"(env.{section}.* is fixed by its training)")
