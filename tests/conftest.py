@@ -4,7 +4,8 @@ On a CPU, compiling `env.step` costs 15-35 s and the wrapper step more, so every
 one env and two compiled functions: `reset_at` and `rollout`, a jitted lax.scan of up to
 `MAX_STEPS` control steps whose step count is a traced argument (steps past it are skipped
 by lax.cond), so a 1-step check and a 10 s walk reuse one compilation. (test_env.py adds
-one compiled wrapper run of its own.)
+one compiled wrapper run of its own.) Under pytest-xdist (the README's `-n 2 --dist loadfile`)
+"per session" is per worker process: each worker that needs them compiles them once.
 
 The env is the flat terrain at difficulties 1 and 2, two variants each, in the *eval* layout
 (seven bends, paths of ~11 m): long enough that the guided robot walks 10 s at 1 m/s without
