@@ -266,6 +266,13 @@ class EnvConfig:
     path_obs: PathObsConfig = field(default_factory=PathObsConfig)
     goal_speed: float = 1.0  # m/s along the path (goal reward and guide target)
     spawn_height: float = 0.0  # m above the nominal pose's sole-on-ground height at respawn
+    # Each episode starts off its tile's spawn pose by U(-a, a) sideways (m) and in yaw (rad).
+    # The paper's draft names "randomisation of the starting location of the robot" (a line
+    # left commented out in its source). Without it, a deterministic policy without pushes
+    # walks every evaluation trial of one terrain sample alike: 64 trials over 4 samples
+    # were 4 walks (RESULTS.md). Small enough that the robot starts on every walkway.
+    spawn_lateral: float = 0.05
+    spawn_yaw: float = 0.1
 
     @property
     def episode_steps(self) -> int:

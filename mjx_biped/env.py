@@ -108,6 +108,7 @@ class BipedEnv(Env):
 
     def __init__(self, cfg: EnvConfig, grid: terrain.TerrainGrid):
         sensing.check_path_obs(cfg.path_obs)
+        paths.check_spawn_jitter(cfg.spawn_lateral, cfg.spawn_yaw)
         self.cfg = cfg
         self.grid = grid
         self.mj_model = build_model(cfg, grid)
@@ -177,7 +178,11 @@ class BipedEnv(Env):
         n_variants = self.tables.path.shape[1]
         variant = jax.random.randint(k_variant, (), 0, n_variants)
         row = self._row(levels.difficulty)
-        spawn = self.tables.spawn[row, variant]
+        # Its own key, folded from the variant's, so that the variant drawn (and every
+        # episode of a run without jitter) stays what it was before the jitter existed.
+        spawn = paths.jitter_pose(jax.random.fold_in(k_variant, 1),
+                                  self.tables.spawn[row, variant],
+                                  self.cfg.spawn_lateral, self.cfg.spawn_yaw)
         ground = paths.ground_height(self.tables.heights, self.tables.cell, self.tables.origin,
                                      spawn[:2])
         r = self.robot
@@ -463,6 +468,7 @@ def make_env(terrain_kind: str = "flat", config: EnvConfig | None = None, **terr
     cfg = dataclasses.replace(cfg, terrain=tcfg)
     curriculum.validate(cfg)
     sensing.check_depth(cfg.depth)
+    paths.check_spawn_jitter(cfg.spawn_lateral, cfg.spawn_yaw)  # before the grid is built
     grid = terrain.build_grid(tcfg.kind, tcfg.n_levels, tcfg.n_variants, tcfg.seed,
                               layout=tcfg.layout, levels=tcfg.levels or None)
     return BipedEnv(cfg, grid)

@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_biped import config as config_lib
-from mjx_biped import curriculum, terrain
+from mjx_biped import curriculum, paths, terrain
 from mjx_biped.config import CurriculumStage, EnvConfig, TrainConfig
 from mjx_biped.env import BipedEnv
 
@@ -338,9 +338,10 @@ def t975(df: int) -> float:
 def mean_ci95(pct: np.ndarray, sample: np.ndarray) -> tuple[float, float, str]:
     """The mean of `pct` and its 95% half-width, clustered by terrain `sample`; how it was got.
 
-    Trials on one terrain sample are not independent: without perturbations a deterministic
-    policy walks every trial of a sample identically, so 64 trials over 4 samples are 4
-    walks. With two or more samples the interval comes from the spread of the per-sample
+    Trials on one terrain sample are not independent: they share its terrain, and without
+    a random start (EnvConfig.spawn_lateral, spawn_yaw) or perturbations a deterministic
+    policy walks every trial of a sample identically (64 trials over 4 samples were 4 walks).
+    With two or more samples the interval comes from the spread of the per-sample
     means (the cluster-robust standard error, Student's t with samples - 1 degrees of
     freedom); with one sample, from the trials (normal approximation), which says nothing
     of other samples.
@@ -502,11 +503,11 @@ The metric is the paper's: the mean over trials of the distance travelled along 
 as a percentage of the path's length (the env's distance_frac at the end of each episode),
 with a 95% confidence interval, the success rate (reached the end of the path) and a
 histogram of the per-trial percentages in 10% bins. The interval comes from the spread
-between the terrain samples' means (Student's t): a deterministic policy walks every trial
-of one sample alike unless perturbations differ, so the trials of a sample are not
-independent, and the line says how many distinct walks the trials were. Trials run in parallel
-on the evaluation layout (seven artifacts, `eval_variants` random samples of the terrain),
-deterministic policy, no guide forces; --perturb adds random pushes of magnitude p.
+between the terrain samples' means (Student's t): the trials of one sample share its terrain
+and differ only by their random start (env spawn_lateral, spawn_yaw) and pushes, so they are
+not independent, and the line says how many distinct walks the trials were. Trials run in
+parallel on the evaluation layout (seven artifacts, `eval_variants` random samples of the
+terrain), deterministic policy, no guide forces; --perturb adds random pushes of magnitude p.
 
 env.KEY=VALUE overrides change the evaluation world against the run's own config.json, e.g.
 `env.termination.leg_in_terrain=true` to judge a policy with the leg check, or
@@ -538,6 +539,7 @@ def with_env_overrides(cfg: TrainConfig, overrides: list[str]) -> TrainConfig:
     if out.env.terrain.kind not in terrain.TERRAINS:
         raise ValueError(f"unknown terrain {out.env.terrain.kind!r}; valid: "
                          f"{', '.join(terrain.TERRAINS)}")
+    paths.check_spawn_jitter(out.env.spawn_lateral, out.env.spawn_yaw)
     return out
 
 
@@ -565,7 +567,7 @@ def arg_difficulty(text: str) -> int:
             f"must be an integer in {MIN_DIFFICULTY}..{MAX_DIFFICULTY}, got {text!r}") from None
 
 
-def _arg_checked(text: str, parse: Callable[[str], Any], ok: Callable[[Any], bool],
+def arg_checked(text: str, parse: Callable[[str], Any], ok: Callable[[Any], bool],
                  wanted: str) -> Any:
     """argparse type body: `parse(text)` if it parses and passes `ok`, else a one-line error
     "must be <wanted>, got '<text>'"."""
@@ -582,23 +584,23 @@ def _arg_checked(text: str, parse: Callable[[str], Any], ok: Callable[[Any], boo
 
 def arg_positive_int(text: str) -> int:
     """argparse type: an integer > 0."""
-    return _arg_checked(text, int, lambda v: v > 0, "a positive integer")
+    return arg_checked(text, int, lambda v: v > 0, "a positive integer")
 
 
 def arg_seed(text: str) -> int:
     """argparse type: a random seed, an integer >= 0 (the terrain generator's seeds)."""
-    return _arg_checked(text, int, lambda v: v >= 0, "an integer >= 0")
+    return arg_checked(text, int, lambda v: v >= 0, "an integer >= 0")
 
 
 def arg_newtons(text: str) -> float:
     """argparse type: a finite force >= 0 (N)."""
-    return _arg_checked(text, float, lambda v: v >= 0 and math.isfinite(v),
+    return arg_checked(text, float, lambda v: v >= 0 and math.isfinite(v),
                         "a number of newtons >= 0")
 
 
 def arg_guide_level(text: str) -> float:
     """argparse type: a guide level in 0..1."""
-    return _arg_checked(text, float, lambda v: 0.0 <= v <= 1.0, "a guide level in 0..1")
+    return arg_checked(text, float, lambda v: 0.0 <= v <= 1.0, "a guide level in 0..1")
 
 
 def build_parser(prog: str = "eval.py") -> Any:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 
 def project(path: jax.Array, cum: jax.Array, xy: jax.Array) -> tuple[jax.Array, ...]:
@@ -35,6 +36,29 @@ def project(path: jax.Array, cum: jax.Array, xy: jax.Array) -> tuple[jax.Array, 
     lateral = d[0] * rel[1] - d[1] * rel[0]
     heading = jnp.arctan2(d[1], d[0])
     return progress, lateral, heading
+
+
+MAX_SPAWN_LATERAL = 0.2  # m: the feet stay on the narrowest walkway (the flat path, 0.9 m at d12)
+MAX_SPAWN_YAW = 0.5  # rad: the robot still faces along its path
+
+
+def check_spawn_jitter(lateral: float, yaw: float) -> None:
+    """Raise ValueError, naming the keys and what is valid, for spawn ranges out of range."""
+    if not (np.isfinite(lateral) and 0.0 <= lateral <= MAX_SPAWN_LATERAL
+            and np.isfinite(yaw) and 0.0 <= yaw <= MAX_SPAWN_YAW):
+        raise ValueError(f"spawn_lateral must be in 0..{MAX_SPAWN_LATERAL:g} m and spawn_yaw in "
+                         f"0..{MAX_SPAWN_YAW:g} rad, got {lateral} and {yaw}")
+
+
+def jitter_pose(key: jax.Array, pose: jax.Array, lateral: float, yaw: float) -> jax.Array:
+    """A spawn pose (x, y, yaw) moved sideways by U(-lateral, lateral) m, across its own
+    heading, and turned by U(-yaw, yaw) rad. Zero ranges give the pose back unchanged."""
+    k_side, k_yaw = jax.random.split(key)
+    side = lateral * jax.random.uniform(k_side, (), minval=-1.0, maxval=1.0)
+    turn = yaw * jax.random.uniform(k_yaw, (), minval=-1.0, maxval=1.0)
+    heading = pose[2]
+    return jnp.stack([pose[0] - side * jnp.sin(heading), pose[1] + side * jnp.cos(heading),
+                      heading + turn])
 
 
 def point_at(path: jax.Array, cum: jax.Array, s: jax.Array) -> jax.Array:

@@ -38,7 +38,8 @@ def places(tmp_path: pathlib.Path) -> dict[str, pathlib.Path]:
     for f in (step / "params").rglob("*"):
         if f.is_file():
             f.write_bytes(b"\x00not an array")
-    return {"tmp": tmp_path, "existing": existing, "corrupt": corrupt, "new": tmp_path / "new"}
+    return {"tmp": tmp_path, "existing": existing, "corrupt": corrupt, "new": tmp_path / "new",
+            "policy": REPO / "benchmarks/policies/flat_cpu_path_command"}
 
 
 def _tree(root: pathlib.Path) -> list[tuple[str, int]]:
@@ -85,6 +86,7 @@ EVAL_CASES = [
     (["{corrupt}", "--trials", "4", "env.termination"], ["env.KEY=VALUE"]),
     (["{corrupt}", "env.depth.enabled=false"], ["observes", "env.depth"]),
     (["{corrupt}", "env.path_obs.lookahead=()"], ["observes", "env.path_obs"]),
+    (["{policy}", "env.spawn_lateral=-0.1"], ["spawn_lateral must be in 0..0.2 m"]),
 ]
 
 

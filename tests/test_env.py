@@ -3,6 +3,8 @@ and bad input."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -12,8 +14,16 @@ from conftest import make_levels, quat_from_rpy, sole_bottoms, stack, with_env_i
 
 import mjx_biped
 from mjx_biped import curriculum, paths, terrain, wrappers
+from mjx_biped.config import EnvConfig
 
 K_RESPAWNS = 8  # wrapper steps with forced episode ends
+
+
+def spawn_offset(qpos: np.ndarray, spawn: np.ndarray) -> tuple[float, float]:
+    """The base's offset from a tile's spawn pose (x, y, yaw): along and across its heading."""
+    off, h = np.asarray(qpos[:2]) - spawn[:2], spawn[2]
+    return (float(off[0] * np.cos(h) + off[1] * np.sin(h)),
+            float(-off[0] * np.sin(h) + off[1] * np.cos(h)))
 
 
 # ---------------------------------------------------------------------------- reset
@@ -29,11 +39,14 @@ def test_reset_spawns_on_the_tile_of_its_level(env, reset_at) -> None:
             assert 0 <= v < env.grid.n_variants
             spawn = env.grid.spawn[row, v]
             qpos = np.asarray(s.pipeline_state.qpos)
-            np.testing.assert_allclose(qpos[:2], spawn[:2], atol=1e-5)
-            ground = float(env.grid.height_at(spawn[0], spawn[1]))
+            # At the tile's spawn, moved only sideways (across its heading) within
+            # spawn_lateral, and facing its heading within spawn_yaw.
+            along, side = spawn_offset(qpos, spawn)
+            assert abs(along) < 1e-5 and abs(side) <= env.cfg.spawn_lateral + 1e-6
+            yaw = 2 * np.arctan2(qpos[6], qpos[3])
+            assert abs(yaw - spawn[2]) <= env.cfg.spawn_yaw + 1e-6
+            ground = float(env.grid.height_at(qpos[0], qpos[1]))
             assert qpos[2] == pytest.approx(ground + env.nominal_height, abs=1e-5)
-            # Facing the path's start heading.
-            assert 2 * np.arctan2(qpos[6], qpos[3]) == pytest.approx(spawn[2], abs=1e-5)
             assert float(info.path_length) == pytest.approx(env.grid.path_length[row, v])
             assert float(info.progress) == pytest.approx(0.0, abs=0.05)
             assert int(info.steps) == 0 and float(s.done) == 0.0 and float(s.reward) == 0.0
@@ -45,6 +58,54 @@ def test_reset_spawns_on_the_tile_of_its_level(env, reset_at) -> None:
             b = sole_bottoms(env.mj_model, qpos, env.robot.sole_geoms)
             assert np.abs(b[:4] - ground).max() < 2e-3
             assert set(s.metrics) == set(env.metric_names())
+
+
+def test_spawn_jitter_makes_each_episode_start_somewhere_else(env, reset_at) -> None:
+    """Resets on one tile start at distinct poses spread over the configured ranges; the
+    jitter draws from its own key, so the tile drawn is the one drawn without it."""
+    assert env.cfg.spawn_lateral == 0.05 and env.cfg.spawn_yaw == 0.1  # the defaults
+    side, turn = [], []
+    for seed in range(24):
+        key = jax.random.PRNGKey(seed)
+        s = reset_at(key, make_levels(1))
+        v = int(s.info["env"].variant)
+        # The variant comes from the key's first split, as before the jitter existed.
+        _, k_variant = jax.random.split(key)
+        assert v == int(jax.random.randint(k_variant, (), 0, env.grid.n_variants))
+        spawn = env.grid.spawn[0, v]
+        qpos = np.asarray(s.pipeline_state.qpos)
+        side.append(spawn_offset(qpos, spawn)[1])
+        turn.append(2 * np.arctan2(qpos[6], qpos[3]) - spawn[2])
+    side, turn = np.array(side), np.array(turn)
+    assert np.all(np.abs(side) <= 0.05 + 1e-6) and np.all(np.abs(turn) <= 0.1 + 1e-6)
+    # Uniform over (-a, a): both signs, and spread (the std of U(-1, 1) is 0.577).
+    assert side.min() < -0.02 and side.max() > 0.02 and np.std(side) > 0.3 * 0.05
+    assert turn.min() < -0.04 and turn.max() > 0.04 and np.std(turn) > 0.3 * 0.1
+    assert len(set(np.round(side, 6))) == 24
+
+
+def test_jitter_pose_is_the_identity_at_zero_and_moves_across_the_heading() -> None:
+    pose = jnp.array([1.0, 2.0, 0.7])
+    for seed in range(5):
+        key = jax.random.PRNGKey(seed)
+        np.testing.assert_allclose(paths.jitter_pose(key, pose, 0.0, 0.0), pose)
+        moved = np.asarray(paths.jitter_pose(key, pose, 0.1, 0.0))
+        d = moved[:2] - np.asarray(pose[:2])
+        assert abs(d[0] * np.cos(0.7) + d[1] * np.sin(0.7)) < 1e-6  # none along the heading
+        assert 0.0 < np.hypot(*d) <= 0.1 + 1e-6 and moved[2] == pytest.approx(0.7)
+
+
+@pytest.mark.parametrize("key,value", [("spawn_lateral", -0.01), ("spawn_lateral", 0.5),
+                                       ("spawn_yaw", -0.1), ("spawn_yaw", 1.0),
+                                       ("spawn_yaw", float("nan"))])
+def test_bad_spawn_jitter_is_a_one_line_error(key: str, value: float) -> None:
+    from mjx_biped.training import UsageError, resolve_config
+
+    msg = r"spawn_lateral must be in 0..0.2 m and spawn_yaw in 0..0.5 rad"
+    with pytest.raises(UsageError, match=msg):
+        resolve_config("flat", [f"env.{key}={value}"], on_cpu=True)
+    with pytest.raises(ValueError, match=msg):
+        mjx_biped.make_env("flat", dataclasses.replace(EnvConfig(), **{key: value}))
 
 
 def test_default_reset_uses_config_levels(env) -> None:
@@ -335,7 +396,8 @@ def test_wrapper_respawns_on_a_fresh_tile_of_its_difficulty(env, respawns) -> No
             row = levels.index(int(rec["levels"].difficulty[k, i]))
             assert rec["row"][k, i] == row
             spawn = env.grid.spawn[row, rec["variant"][k, i]]
-            np.testing.assert_allclose(rec["qpos"][k, i, :2], spawn[:2], atol=1e-5)
+            along, side = spawn_offset(rec["qpos"][k, i], spawn)
+            assert abs(along) < 1e-5 and abs(side) <= env.cfg.spawn_lateral + 1e-6
             assert rec["qpos"][k, i, 2] == pytest.approx(env.nominal_height, abs=1e-5)
     # The tile variant is redrawn: over the respawns each always-forced env sees both.
     for i in (0, 1, 2, 4):

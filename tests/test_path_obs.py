@@ -95,9 +95,12 @@ def test_command_follows_the_51_numbers(blind_pair) -> None:
     np.testing.assert_array_equal(b.obs[OBS_STATE][:51], a.obs[OBS_STATE])
     got = np.asarray(b.obs[OBS_STATE][51:])
     np.testing.assert_allclose(got, _expected_command(cmd, b), atol=1e-5)
-    # At the spawn (heading +x along the run-up's straight) the points lie straight ahead.
-    np.testing.assert_allclose(got.reshape(-1, 2)[:, 0], LOOKAHEAD, atol=0.05)
-    np.testing.assert_allclose(got.reshape(-1, 2)[:, 1], 0.0, atol=0.05)
+    # At the spawn (on the run-up's straight) the points lie ahead, off to the side by no more
+    # than the random start's offset and turn (spawn_lateral, spawn_yaw) make them.
+    ahead = np.asarray(LOOKAHEAD)
+    np.testing.assert_allclose(got.reshape(-1, 2)[:, 0], ahead, atol=0.05)
+    side = cmd.cfg.spawn_lateral + ahead * np.sin(cmd.cfg.spawn_yaw)
+    assert np.all(np.abs(got.reshape(-1, 2)[:, 1]) <= side + 0.05)
 
 
 def test_command_tracks_the_robot_while_it_walks(blind_pair) -> None:

@@ -53,10 +53,13 @@ def _without_depth(cfg: EnvConfig) -> EnvConfig:
 
 
 # With the leg check on (off by default), so that the standing tests show it never fires on
-# a robot at rest, and the hurdle test that it does on one astride a bar.
+# a robot at rest, and the hurdle test that it does on one astride a bar. Without the random
+# start (spawn_lateral, spawn_yaw; test_env.py checks it): these tests measure each tile's
+# own spawn pose and place robots relative to it.
 BASE_CFG = dataclasses.replace(
     _without_depth(EnvConfig()),
-    termination=dataclasses.replace(EnvConfig().termination, leg_in_terrain=True))
+    termination=dataclasses.replace(EnvConfig().termination, leg_in_terrain=True),
+    spawn_lateral=0.0, spawn_yaw=0.0)
 REST_CFG = dataclasses.replace(
     BASE_CFG, goal_speed=0.0, gait=GaitConfig(step_length=0.0, foot_lift=0.0))
 
