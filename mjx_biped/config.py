@@ -134,15 +134,18 @@ class TerminationConfig:
     end_margin: float = 0.0  # m before the path end that already counts as reaching it
     # A thigh, shank or foot box with its long axis more than leg_depth inside the terrain
     # is a fall. Only the sole spheres collide (a few small contact geoms keep MJX fast), so
-    # without this a shank passes through a hurdle bar and a foot lands astride one, the
-    # bar through its box between the soles: no robot can, and the paper's (every link
-    # colliding) could not. Off by default for now: under a flailing policy the soft sole
-    # contacts sink far enough into flat ground for a foot box's end to dip below it, so at
-    # leg_depth 0 it also ends guided episodes on flat; the tolerance that tells sinking
-    # from passing through is not settled
-    # (benchmarks/RESULTS.md, "Legs inside the terrain").
-    leg_in_terrain: bool = False
-    leg_depth: float = 0.0  # m below the surface a probe point may be before it counts
+    # without this a shank passes through a hurdle bar, a foot lands astride one, the bar
+    # through its box between the soles, and a foot kicked into a stair riser goes through
+    # it (a 2 cm sphere pushed at 100 N passes a one-cell riser in MuJoCo and MJX alike,
+    # and MJX then lifts it out on top of the step): no robot can, and the paper's (every
+    # link colliding) could not. leg_depth 4 cm: at 0 the soft sole contacts' sinking and
+    # the foot box's 1 cm overhang past the soles already end guided walks (the full guide
+    # carries a zero-action robot over 0% of d4 stairs at 0, 44% at 2 cm, 100% at 4 cm),
+    # while at 4 cm the blind stairs policy's climb through the risers still ends at 9.8%
+    # of d10 and the flat policies walk as before (benchmarks/RESULTS.md, "Legs inside the
+    # terrain"). termination.leg_in_terrain=false gives the rules of earlier commits.
+    leg_in_terrain: bool = True
+    leg_depth: float = 0.04  # m below the surface a probe point may be before it counts
 
 
 @dataclass(frozen=True)

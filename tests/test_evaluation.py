@@ -149,10 +149,10 @@ def test_eval_env_layout_and_time_limit() -> None:
 
 def test_env_overrides_change_the_world_not_the_observation() -> None:
     cfg = TrainConfig()
-    assert not cfg.env.termination.leg_in_terrain
-    out = evaluation.with_env_overrides(cfg, ["env.termination.leg_in_terrain=true",
+    assert cfg.env.termination.leg_in_terrain
+    out = evaluation.with_env_overrides(cfg, ["env.termination.leg_in_terrain=false",
                                               "env.terrain.kind=hurdles"])
-    assert out.env.termination.leg_in_terrain and out.env.terrain.kind == "hurdles"
+    assert not out.env.termination.leg_in_terrain and out.env.terrain.kind == "hurdles"
     assert out.ppo == cfg.ppo and out.env.depth == cfg.env.depth
     assert evaluation.with_env_overrides(cfg, []) == cfg
     for bad, words in ((["ppo.num_envs=8"], "env.KEY=VALUE"), (["env.termination"], "env.KEY"),

@@ -29,7 +29,7 @@ import pytest
 from brax.envs.base import State
 
 import mjx_biped
-from mjx_biped import curriculum, paths, terrain
+from mjx_biped import curriculum, paths, sensing, terrain
 from mjx_biped.config import EnvConfig, GaitConfig
 from mjx_biped.env import BipedEnv
 
@@ -52,8 +52,9 @@ def _without_depth(cfg: EnvConfig) -> EnvConfig:
     return cfg
 
 
-# With the leg check on (off by default), so that the standing tests show it never fires on
-# a robot at rest, and the hurdle test that it does on one astride a bar. Without the random
+# With the leg check on (the default, set here to be sure), so that the standing tests show
+# it never fires on a robot at rest, and the hurdle test that it does on one astride a bar,
+# at the default tolerance (leg_depth). Without the random
 # start (spawn_lateral, spawn_yaw; test_env.py checks it): these tests measure each tile's
 # own spawn pose and place robots relative to it.
 BASE_CFG = dataclasses.replace(
@@ -448,6 +449,34 @@ def test_a_foot_astride_a_hurdle_bar_is_a_fall(rest_env: BipedEnv, spawns: State
     kin = jax.jit(lambda d: rest_env.leg_in_terrain(mjx.kinematics(rest_env.mjx_model, d)))
     assert bool(kin(astride.pipeline_state)) and not bool(kin(before.pipeline_state))
 
+
+
+def test_leg_depth_is_the_tolerance_of_the_check(rest_env: BipedEnv, spawns: State) -> None:
+    """A standing robot on flat lowered into the ground: its deepest probe point (a foot
+    box's axis) 1 cm less deep than termination.leg_depth is not a fall, 1 cm deeper is."""
+    grid, row = rest_env.grid, KINDS.index("flat")
+    spawn = grid.spawn[row, 0]
+    s = placed(rest_env, template(spawns, grid, "flat", 0), spawn[:2], float(spawn[2]))
+
+    @jax.jit
+    def deepest_and_check(qpos: jax.Array) -> tuple[jax.Array, jax.Array]:
+        d = mjx.kinematics(rest_env.mjx_model, s.pipeline_state.replace(qpos=qpos))
+        pts = sensing.probe_world(d, rest_env._probe_geoms, rest_env._probe_local)
+        under = paths.ground_height(rest_env.tables.heights, rest_env.tables.cell,
+                                    rest_env.tables.origin, pts[:, :2])
+        return jnp.max(under - pts[:, 2]), rest_env.leg_in_terrain(d)
+
+    qpos = np.asarray(s.pipeline_state.qpos)
+    depth0, inside0 = deepest_and_check(jnp.asarray(qpos))
+    assert float(depth0) < 0 and not bool(inside0)  # standing: every probe above the ground
+    tol = rest_env.cfg.termination.leg_depth
+    assert tol == pytest.approx(0.04)
+    for extra, expected in ((-0.01, False), (0.01, True)):
+        lowered = qpos.copy()
+        lowered[rest_env.robot.root_qpos + 2] -= tol + extra - float(depth0)
+        depth, inside = deepest_and_check(jnp.asarray(lowered))
+        assert float(depth) == pytest.approx(tol + extra, abs=1e-4)
+        assert bool(inside) is expected, (extra, float(depth))
 
 # --------------------------------------------------------------------------- 3. respawn pose
 
