@@ -433,6 +433,32 @@ def to_dict(cfg: Any) -> dict:
     return dataclasses.asdict(cfg)
 
 
+# Keys added with a default that changes what a run does, each with the value that a config
+# saved before the key existed ran with. A resumed run reads its missing keys as these, so it
+# keeps its rules (training.load_config(..., legacy=True)); an evaluation reads them as
+# today's defaults, so every policy is judged by one protocol.
+LEGACY_DEFAULTS: dict[str, Any] = {
+    "env.termination.leg_in_terrain": False,  # before 45dd9a7
+    "env.termination.leg_depth": 0.0,  # before 55f1ece
+    "env.spawn_lateral": 0.0,  # before 79fc2b7
+    "env.spawn_yaw": 0.0,
+}
+
+
+def with_legacy_defaults(data: dict) -> dict:
+    """A copy of a `to_dict` tree with each missing LEGACY_DEFAULTS key set to its old value."""
+    import copy
+
+    out = copy.deepcopy(data)
+    for dotted, value in LEGACY_DEFAULTS.items():
+        *sections, name = dotted.split(".")
+        node = out
+        for section in sections:
+            node = node.setdefault(section, {})
+        node.setdefault(name, value)
+    return out
+
+
 def from_dict(cls: type, data: dict) -> Any:
     """Rebuild a config tree of type `cls` from `to_dict` output (unknown keys are an error)."""
     hints = typing.get_type_hints(cls)

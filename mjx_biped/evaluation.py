@@ -568,7 +568,7 @@ def arg_difficulty(text: str) -> int:
 
 
 def arg_checked(text: str, parse: Callable[[str], Any], ok: Callable[[Any], bool],
-                 wanted: str) -> Any:
+                wanted: str) -> Any:
     """argparse type body: `parse(text)` if it parses and passes `ok`, else a one-line error
     "must be <wanted>, got '<text>'"."""
     import argparse
@@ -595,7 +595,7 @@ def arg_seed(text: str) -> int:
 def arg_newtons(text: str) -> float:
     """argparse type: a finite force >= 0 (N)."""
     return arg_checked(text, float, lambda v: v >= 0 and math.isfinite(v),
-                        "a number of newtons >= 0")
+                       "a number of newtons >= 0")
 
 
 def arg_guide_level(text: str) -> float:

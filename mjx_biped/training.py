@@ -334,11 +334,18 @@ def save_config(cfg: TrainConfig, path: pathlib.Path) -> None:
     _write_atomic(path, text.encode())
 
 
-def load_config(path: pathlib.Path) -> TrainConfig:
-    """Read config.json back (CheckpointError if missing or unreadable)."""
+def load_config(path: pathlib.Path, legacy: bool = False) -> TrainConfig:
+    """Read config.json back (CheckpointError if missing or unreadable).
+
+    Keys the file lacks take today's defaults, or with `legacy` (resuming a run) the values
+    runs had before those keys existed (config.LEGACY_DEFAULTS), so the run keeps its rules.
+    """
     try:
         with open(path) as f:
-            return config_lib.from_dict(TrainConfig, json.load(f))
+            data = json.load(f)
+        if legacy:
+            data = config_lib.with_legacy_defaults(data)
+        return config_lib.from_dict(TrainConfig, data)
     except FileNotFoundError:
         raise CheckpointError(f"no config.json in {path.parent}") from None
     except (ValueError, TypeError, KeyError) as e:
@@ -831,7 +838,7 @@ def prepare_run(run_dir: pathlib.Path, cfg: TrainConfig | None, resume: bool,
     if not run_dir.is_dir():
         raise UsageError(f"nothing to resume: {run_dir} does not exist")
     try:
-        saved = load_config(RunDir(run_dir).config)
+        saved = load_config(RunDir(run_dir).config, legacy=True)
         raw, levels, meta = read_checkpoint(run_dir)
     except CheckpointError as e:
         raise UsageError(f"cannot resume: {e}") from None
@@ -945,7 +952,8 @@ class _Run:
         self.episode: dict[str, float] = {}
         self.wall0 = float(checkpoint["meta"].get("wall_s", 0.0)) if checkpoint else 0.0
         run.root.mkdir(parents=True, exist_ok=True)
-        if checkpoint is None or load_config(run.config) != cfg:  # new, or extended by resume
+        # New, or changed by resume (extended, or older keys filled in with their legacy values).
+        if checkpoint is None or load_config(run.config) != cfg:
             save_config(cfg, run.config)
         self.manager = _manager(run.checkpoints)
         self.log = RunLog(run, f"{cfg.env.terrain.kind} ({cfg.ablation})",

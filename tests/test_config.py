@@ -102,3 +102,36 @@ def test_from_dict_rejects_unknown_keys() -> None:
 def test_stages_are_ordered_enums() -> None:
     assert [int(s) for s in C.CurriculumStage] == [1, 2, 3, 4]
     assert C.CurriculumStage.TERRAIN < C.CurriculumStage.GUIDE < C.CurriculumStage.PERTURB
+
+
+def test_a_resumed_old_run_keeps_its_rules_an_evaluation_takes_todays(tmp_path) -> None:
+    """A config.json saved before the leg check and the random start existed: resuming reads
+    the missing keys as the values runs had then; evaluating (the plain load), as today's
+    defaults. Keys the file holds win either way."""
+    from mjx_biped import training
+
+    today = C.TrainConfig()
+    assert today.env.termination.leg_in_terrain and today.env.termination.leg_depth == 0.04
+    assert today.env.spawn_lateral == 0.05 and today.env.spawn_yaw == 0.1
+    data = C.to_dict(today)
+    for section, key in (("termination", "leg_in_terrain"), ("termination", "leg_depth")):
+        del data["env"][section][key]
+    del data["env"]["spawn_lateral"], data["env"]["spawn_yaw"]
+    old = tmp_path / "config.json"
+    old.write_text(json.dumps(data))
+    resumed = training.load_config(old, legacy=True)
+    assert resumed.env.termination.leg_in_terrain is False
+    assert resumed.env.termination.leg_depth == 0.0
+    assert resumed.env.spawn_lateral == 0.0 and resumed.env.spawn_yaw == 0.0
+    assert resumed.ppo == today.ppo and resumed.env.rewards == today.env.rewards
+    assert training.load_config(old) == today
+    assert set(C.LEGACY_DEFAULTS) == {"env.termination.leg_in_terrain",
+                                      "env.termination.leg_depth", "env.spawn_lateral",
+                                      "env.spawn_yaw"}
+    # Saved explicitly (e.g. at 55f1ece: the check off, depth 0), the file's values hold.
+    data["env"]["termination"].update(leg_in_terrain=True, leg_depth=0.02)
+    data["env"]["spawn_yaw"] = 0.3
+    old.write_text(json.dumps(data))
+    resumed = training.load_config(old, legacy=True)
+    assert resumed.env.termination.leg_in_terrain and resumed.env.termination.leg_depth == 0.02
+    assert resumed.env.spawn_yaw == 0.3 and resumed.env.spawn_lateral == 0.0
