@@ -10,7 +10,7 @@ over. For each terrain and f, `--trials` episodes on the training layout at `--d
     python benchmarks/guide_alone.py --terrain flat stairs --guide 1 0.65 0.42 0.27 0.18 0.12
 
 EnvConfig overrides after the options change the world, e.g.
-`termination.leg_in_terrain=true` to make a leg inside the terrain a fall.
+`termination.leg_in_terrain=false` for the rules before a leg inside the terrain was a fall.
 """
 
 from __future__ import annotations
@@ -50,7 +50,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=evaluation.arg_seed, default=0)
     parser.add_argument("--json", default=None, help="write the rows here (atomically)")
     parser.add_argument("overrides", nargs="*", metavar="KEY=VALUE",
-                        help="EnvConfig overrides, e.g. termination.leg_in_terrain=true")
+                        help="EnvConfig overrides, e.g. termination.leg_in_terrain=false")
     args = parser.parse_intermixed_args(argv)
     try:
         cfg = config_lib.with_overrides(EnvConfig(), args.overrides)

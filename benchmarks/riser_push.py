@@ -23,9 +23,7 @@ pushed up, out of the tread, where MuJoCo pushes it sideways.
 from __future__ import annotations
 
 import functools
-import json
 import math
-import os
 import pathlib
 import sys
 
@@ -141,7 +139,7 @@ def inside_contact(riser: float, timeconst: float, engine: str) -> list[dict]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from throughput import run_meta
+    from throughput import run_meta, write_json
 
     parser = evaluation.argument_parser(prog="riser_push.py", description=__doc__.split("\n")[0])
     parser.add_argument("--force", type=evaluation.arg_newtons, nargs="+",
@@ -179,10 +177,7 @@ def main(argv: list[str] | None = None) -> int:
               f"{deepest['dist_cm'] if deepest else 'none'} cm, its normal "
               f"{deepest['normal'] if deepest else '-'}")
     if args.json:
-        path = pathlib.Path(args.json)
-        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-        tmp.write_text(json.dumps(out, indent=2) + "\n")
-        os.replace(tmp, path)
+        write_json(args.json, out)
     return 0
 
 

@@ -14,8 +14,6 @@ env.KEY=VALUE settings change the world as in eval.py.
 
 from __future__ import annotations
 
-import json
-import os
 import pathlib
 import sys
 
@@ -80,7 +78,7 @@ def probe_rollout(policy: evaluation.Policy, env: evaluation.BipedEnv, trials: i
 
 
 def main(argv: list[str] | None = None) -> int:
-    from throughput import run_meta
+    from throughput import run_meta, write_json
 
     parser = evaluation.argument_parser(prog="sole_depth.py", description=__doc__.split("\n")[0])
     parser.add_argument("path", metavar="RUN_DIR_OR_CHECKPOINT")
@@ -117,10 +115,7 @@ def main(argv: list[str] | None = None) -> int:
           + f"; trials end at {min(out['distance_pct_at_end']):.1f}-"
             f"{max(out['distance_pct_at_end']):.1f}%")
     if args.json:
-        path = pathlib.Path(args.json)
-        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-        tmp.write_text(json.dumps(out, indent=2) + "\n")
-        os.replace(tmp, path)
+        write_json(args.json, out)
     return 0
 
 

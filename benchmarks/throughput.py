@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import pathlib
 import platform
 import shlex
 import statistics
@@ -141,6 +142,15 @@ def write_rows(path: str, meta: dict, rows: list[dict]) -> None:
     tmp = f"{path}.tmp"
     with open(tmp, "w") as f:
         json.dump({"meta": meta, "rows": rows}, f, indent=2)
+    os.replace(tmp, path)
+
+
+def write_json(path: str | pathlib.Path, data: dict) -> None:
+    """Write one JSON document atomically (a temporary file beside it, then a rename), so a
+    run killed mid-write leaves the old file or none, never half of one."""
+    path = pathlib.Path(path)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(data, indent=2) + "\n")
     os.replace(tmp, path)
 
 

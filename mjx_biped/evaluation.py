@@ -510,7 +510,7 @@ parallel on the evaluation layout (seven artifacts, `eval_variants` random sampl
 terrain), deterministic policy, no guide forces; --perturb adds random pushes of magnitude p.
 
 env.KEY=VALUE overrides change the evaluation world against the run's own config.json, e.g.
-`env.termination.leg_in_terrain=true` to judge a policy with the leg check, or
+`env.termination.leg_in_terrain=false` to judge a policy without the leg check, or
 `env.terrain.kind=stairs` for a policy on another terrain; keys that change what the policy
 observes (env.depth.*, env.path_obs.*) are refused.
 """
