@@ -11,6 +11,7 @@ levels. `reset` and `step` are pure, jittable and vmappable; Brax PPO drives the
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -23,7 +24,7 @@ from flax import struct
 from mujoco import mjx
 
 from mjx_biped import curriculum, gait, guide, paths, rewards, sensing, terrain
-from mjx_biped.config import EnvConfig
+from mjx_biped.config import EnvConfig, SimConfig, TerminationConfig
 from mjx_biped.robot import TERRAIN_GEOM, TERRAIN_HFIELD, Robot, model_dir, resolve
 
 OBS_STATE = "state"
@@ -107,8 +108,7 @@ class BipedEnv(Env):
     """The biped on one terrain type; each env of a batch on its own tile and levels."""
 
     def __init__(self, cfg: EnvConfig, grid: terrain.TerrainGrid):
-        sensing.check_path_obs(cfg.path_obs)
-        paths.check_spawn_jitter(cfg.spawn_lateral, cfg.spawn_yaw)
+        check_config(cfg)  # also for a BipedEnv built around a grid of one's own
         self.cfg = cfg
         self.grid = grid
         self.mj_model = build_model(cfg, grid)
@@ -458,6 +458,98 @@ class BipedEnv(Env):
         return self.mj_model, d
 
 
+_IMPLS = ("jax", "warp")  # mjx.put_model's implementations that run batched under jax.vmap
+MAX_SPAWN_HEIGHT = 0.5  # m: a drop from higher is a fall before the first step
+
+
+def check_sim(cfg: SimConfig) -> None:
+    """Raise ValueError, naming the keys and what is valid, for physics settings out of range."""
+    problems = []
+    if not (math.isfinite(cfg.control_hz) and cfg.control_hz > 0):
+        problems.append(f"sim.control_hz must be > 0 Hz, got {cfg.control_hz}")
+    for key in ("substeps", "solver_iterations", "ls_iterations"):
+        if getattr(cfg, key) < 1:
+            problems.append(f"sim.{key} must be >= 1, got {getattr(cfg, key)}")
+    if cfg.impl not in _IMPLS:
+        problems.append(f"sim.impl must be one of {', '.join(_IMPLS)}, got {cfg.impl!r}")
+    if problems:
+        raise ValueError("; ".join(problems))
+
+
+def check_termination(cfg: TerminationConfig, control_hz: float) -> None:
+    """Raise ValueError, naming the keys and what is valid, for episode-ending rules that
+    would end every episode at once or never."""
+    problems = []
+    for key in ("min_height", "max_lateral", "end_margin", "leg_depth"):
+        value = getattr(cfg, key)
+        if not (math.isfinite(value) and value >= 0):
+            problems.append(f"termination.{key} must be >= 0 m, got {value}")
+    if not 0 < cfg.max_tilt <= math.pi:  # also rejects NaN
+        problems.append(f"termination.max_tilt must be in (0, pi] rad, got {cfg.max_tilt}")
+    ok_hz = math.isfinite(control_hz) and control_hz > 0
+    if not (math.isfinite(cfg.time_limit) and cfg.time_limit > 0
+            and (not ok_hz or round(cfg.time_limit * control_hz) >= 1)):
+        problems.append(f"termination.time_limit must be > 0 s (one control step at least), "
+                        f"got {cfg.time_limit}")
+    if problems:
+        raise ValueError("; ".join(problems))
+
+
+def check_robot(cfg: EnvConfig) -> None:
+    """Raise ValueError unless sim.model_dir's scene.xml loads and resolves the robot's names
+    and the target walk is within its legs' reach (gait.* against the leg lengths); a
+    plain-MuJoCo load of a few milliseconds, before the grid is generated."""
+    path = model_dir(cfg.sim.model_dir) / "scene.xml"
+    if not path.is_file():
+        raise ValueError(f"sim.model_dir must be a folder holding scene.xml, got "
+                         f"{str(path.parent)!r}")
+    try:
+        model = mujoco.MjModel.from_xml_path(str(path))
+    except ValueError as e:  # MuJoCo's XML errors are ValueErrors of several lines
+        raise ValueError(f"sim.model_dir: {path} does not load: "
+                         f"{' '.join(str(e).split())}") from None
+    gait.make_trajectory(cfg.gait, resolve(model), cfg.sim.control_hz)
+
+
+def check_config(cfg: EnvConfig) -> None:
+    """Raise one ValueError naming every EnvConfig setting out of range, and what is valid.
+
+    Each module judges its own section; this runs them all, before any heightfield or model
+    is built, so that make_env, train.py and eval.py refuse the same settings alike.
+    """
+    hz = cfg.sim.control_hz
+    checks: tuple[Callable[[], None], ...] = (
+        lambda: check_sim(cfg.sim),
+        lambda: terrain.check_config(cfg.terrain),
+        lambda: curriculum.validate(cfg),
+        lambda: gait.check_gait(cfg.gait, hz),
+        lambda: guide.check_guide(cfg.guide, cfg.perturb, hz),
+        lambda: rewards.check_weights(cfg.rewards),
+        lambda: check_termination(cfg.termination, hz),
+        lambda: sensing.check_depth(cfg.depth),
+        lambda: sensing.check_path_obs(cfg.path_obs),
+        lambda: paths.check_spawn_jitter(cfg.spawn_lateral, cfg.spawn_yaw),
+    )
+    problems = []
+    for check in checks:
+        try:
+            check()
+        except ValueError as e:
+            problems.append(str(e))
+    if not (math.isfinite(cfg.goal_speed) and cfg.goal_speed > 0):
+        problems.append(f"goal_speed must be > 0 m/s, got {cfg.goal_speed}")
+    if not 0 <= cfg.spawn_height <= MAX_SPAWN_HEIGHT:  # also rejects NaN
+        problems.append(f"spawn_height must be in 0..{MAX_SPAWN_HEIGHT:g} m, got "
+                        f"{cfg.spawn_height}")
+    if not problems:  # the walk's reach needs a valid gait and control rate
+        try:
+            check_robot(cfg)
+        except ValueError as e:
+            problems.append(str(e))
+    if problems:
+        raise ValueError("; ".join(problems))
+
+
 def make_env(terrain_kind: str = "flat", config: EnvConfig | None = None, **terrain_overrides: Any
              ) -> BipedEnv:
     """Build the environment for one terrain type (flat, gaps, hurdles, stairs, steps)."""
@@ -466,9 +558,7 @@ def make_env(terrain_kind: str = "flat", config: EnvConfig | None = None, **terr
         raise ValueError(f"unknown terrain {terrain_kind!r}; valid: {', '.join(terrain.TERRAINS)}")
     tcfg = dataclasses.replace(cfg.terrain, kind=terrain_kind, **terrain_overrides)
     cfg = dataclasses.replace(cfg, terrain=tcfg)
-    curriculum.validate(cfg)
-    sensing.check_depth(cfg.depth)
-    paths.check_spawn_jitter(cfg.spawn_lateral, cfg.spawn_yaw)  # before the grid is built
+    check_config(cfg)  # before the grid is built
     grid = terrain.build_grid(tcfg.kind, tcfg.n_levels, tcfg.n_variants, tcfg.seed,
                               layout=tcfg.layout, levels=tcfg.levels or None)
     return BipedEnv(cfg, grid)

@@ -29,9 +29,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_biped import config as config_lib
-from mjx_biped import curriculum, paths, terrain
+from mjx_biped import curriculum, terrain
 from mjx_biped.config import CurriculumStage, EnvConfig, TrainConfig
-from mjx_biped.env import BipedEnv
+from mjx_biped.env import BipedEnv, check_config
 
 DEFAULT_TRIALS = 500
 DEFAULT_DIFFICULTY = 10
@@ -158,7 +158,11 @@ def make_eval_env(kind: str, difficulty: int, config: EnvConfig | None = None,
     grid = terrain.build_grid(kind, 1, n_variants, tcfg.seed, layout=layout, levels=[difficulty])
     limit = time_limit if time_limit > 0 else time_limit_for(grid.path_length.max(),
                                                               cfg.goal_speed)
-    cfg = dataclasses.replace(cfg, terrain=tcfg,
+    # No curriculum runs here; its top level is raised so a d11 or d12 evaluation of a run
+    # trained to d10 is a valid config (terrain.initial_difficulty <= max_difficulty).
+    curr = dataclasses.replace(cfg.curriculum,
+                               max_difficulty=max(cfg.curriculum.max_difficulty, difficulty))
+    cfg = dataclasses.replace(cfg, terrain=tcfg, curriculum=curr,
                               termination=dataclasses.replace(cfg.termination, time_limit=limit))
     return BipedEnv(cfg, grid)
 
@@ -525,7 +529,7 @@ def check_env_overrides(overrides: list[str]) -> None:
         key = item.split("=", 1)[0].strip()
         if "=" not in item or not key.startswith("env."):
             raise ValueError(f"override {item!r} is not an env.KEY=VALUE setting "
-                             f"(e.g. env.termination.leg_in_terrain=true)")
+                             f"(e.g. env.termination.leg_in_terrain=false)")
         section = key.split(".")[1]  # "env.depth.far" -> "depth"
         if section in _OBS_SECTIONS:
             raise ValueError(f"override {item!r} would change what the policy observes "
@@ -536,10 +540,7 @@ def with_env_overrides(cfg: TrainConfig, overrides: list[str]) -> TrainConfig:
     """`cfg` with dotted `env.KEY=VALUE` overrides; ValueError naming what is allowed."""
     check_env_overrides(overrides)
     out = config_lib.with_overrides(cfg, overrides)
-    if out.env.terrain.kind not in terrain.TERRAINS:
-        raise ValueError(f"unknown terrain {out.env.terrain.kind!r}; valid: "
-                         f"{', '.join(terrain.TERRAINS)}")
-    paths.check_spawn_jitter(out.env.spawn_lateral, out.env.spawn_yaw)
+    check_config(out.env)
     return out
 
 

@@ -28,6 +28,28 @@ _KNEE = JOINTS_PER_LEG.index("knee")
 _ANKLE_PITCH = JOINTS_PER_LEG.index("ankle_pitch")
 
 
+def check_gait(cfg: GaitConfig, control_hz: float) -> None:
+    """Raise ValueError, naming the keys and what is valid, for a walk that cannot be tabled.
+
+    The stride's reach is checked where the table is built (leg_ik needs the robot's legs).
+    """
+    problems = []
+    if control_hz > 0 and np.isfinite(control_hz):  # sim.control_hz is checked on its own
+        # Two rows at least: a one-row segment has no swing (its phase never leaves 0).
+        if not (np.isfinite(cfg.step_time) and round(cfg.step_time * control_hz) >= 2):
+            problems.append(f"gait.step_time must give at least 2 control steps a step "
+                            f"(>= {1.5 / control_hz:.4g} s at {control_hz:g} Hz), "
+                            f"got {cfg.step_time}")
+    for key in ("step_length", "foot_lift"):
+        value = getattr(cfg, key)
+        if not (np.isfinite(value) and value >= 0):
+            problems.append(f"gait.{key} must be >= 0 m, got {value}")
+    if not (np.isfinite(cfg.hip_height) and cfg.hip_height > 0):
+        problems.append(f"gait.hip_height must be > 0 m, got {cfg.hip_height}")
+    if problems:
+        raise ValueError("; ".join(problems))
+
+
 def leg_ik(x: np.ndarray, z: np.ndarray, thigh: float, shank: float) -> tuple[np.ndarray, ...]:
     """Hip pitch, knee and ankle pitch (rad) that put the ankle at (x, z) from the hip, sole flat.
 

@@ -6,6 +6,8 @@ level f in [0, 1], perturbation magnitude p in N), and never observed by the pol
 
 from __future__ import annotations
 
+import math
+
 import jax
 import jax.numpy as jnp
 from flax import struct
@@ -13,6 +15,33 @@ from flax import struct
 from mjx_biped.config import GuideConfig, PerturbConfig
 from mjx_biped.paths import wrap_angle
 from mjx_biped.sensing import yaw_rotation
+
+
+def check_guide(guide: GuideConfig, perturb: PerturbConfig, control_hz: float) -> None:
+    """Raise ValueError, naming the keys and what is valid, for gains or impulses out of range.
+
+    Negative PD gains would push away from the target; the levels (guide.initial_level,
+    perturb.initial_magnitude) are the curriculum's to check.
+    """
+    problems = []
+    for key in ("base_kp_lin", "base_kd_lin", "base_kp_rot", "base_kd_rot"):
+        gains = getattr(guide, key)
+        if len(gains) != 3 or not all(math.isfinite(g) and g >= 0 for g in gains):
+            problems.append(f"guide.{key} must be 3 gains >= 0, got {gains}")
+    for key in ("joint_kp", "joint_kd"):
+        value = getattr(guide, key)
+        if not (math.isfinite(value) and value >= 0):
+            problems.append(f"guide.{key} must be >= 0, got {value}")
+    # An impulse starts with probability rate_hz / control_hz per control step.
+    top = control_hz if control_hz > 0 and math.isfinite(control_hz) else math.inf
+    if not (math.isfinite(perturb.rate_hz) and 0 <= perturb.rate_hz <= top):
+        problems.append(f"perturb.rate_hz must be in 0..sim.control_hz ({top:g}) impulses a "
+                        f"second, got {perturb.rate_hz}")
+    if perturb.duration_steps < 1:
+        problems.append(f"perturb.duration_steps must be >= 1 control step, got "
+                        f"{perturb.duration_steps}")
+    if problems:
+        raise ValueError("; ".join(problems))
 
 
 def base_wrench(cfg: GuideConfig, level: jax.Array, pos: jax.Array, lin_vel: jax.Array,

@@ -7,6 +7,8 @@ Rewards read the quantities in `RewardInputs`; they never write state.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from typing import Callable
 
 import jax
@@ -70,6 +72,23 @@ def step(x: RewardInputs, w: RewardWeights) -> jax.Array:
 def act(x: RewardInputs, w: RewardWeights) -> jax.Array:
     """Torque penalty: w_act * sum(a^2), w_act < 0."""
     return w.act_w * jnp.sum(x.action**2)
+
+
+def check_weights(w: RewardWeights) -> None:
+    """Raise ValueError, naming the keys, for weights that are not finite, a negative
+    sharpness (exp(-c e) would grow with the error) or a positive act weight (a reward for
+    torque)."""
+    problems = []
+    for f in dataclasses.fields(w):
+        value = getattr(w, f.name)
+        if not math.isfinite(value):
+            problems.append(f"rewards.{f.name} must be finite, got {value}")
+        elif f.name.endswith("_c") and value < 0:
+            problems.append(f"rewards.{f.name} must be >= 0, got {value}")
+    if math.isfinite(w.act_w) and w.act_w > 0:
+        problems.append(f"rewards.act_w must be <= 0 (a cost), got {w.act_w}")
+    if problems:
+        raise ValueError("; ".join(problems))
 
 
 REWARD_TERMS: dict[str, Callable[[RewardInputs, RewardWeights], jax.Array]] = {

@@ -58,6 +58,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from mjx_biped.config import TerrainConfig
+
 
 class TerrainKind(enum.StrEnum):
     """The five terrain types; the value is the name used in configs and on the CLI."""
@@ -151,6 +153,33 @@ def _check_seed(seed: int) -> int:
     if not isinstance(seed, (int, np.integer)) or isinstance(seed, bool) or int(seed) < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     return int(seed)
+
+
+def check_config(cfg: TerrainConfig) -> None:
+    """Raise ValueError, naming the keys and what is valid, for a TerrainConfig that
+    build_grid would refuse; cheap, so a config is judged before any tile is generated."""
+    problems = []
+    if cfg.kind not in TERRAINS:  # worded as make_env words it
+        problems.append(f"unknown terrain {cfg.kind!r}; valid: {', '.join(TERRAINS)}")
+    if cfg.layout not in LAYOUTS:
+        problems.append(f"terrain.layout must be one of {', '.join(LAYOUTS)}, got {cfg.layout!r}")
+    if not isinstance(cfg.seed, int) or cfg.seed < 0:
+        problems.append(f"terrain.seed must be an integer >= 0, got {cfg.seed!r}")
+    for key in ("n_levels", "n_variants"):
+        if getattr(cfg, key) < 1:
+            problems.append(f"terrain.{key} must be >= 1, got {getattr(cfg, key)}")
+    if cfg.levels:
+        if any(not MIN_DIFFICULTY <= d <= MAX_DIFFICULTY for d in cfg.levels):
+            problems.append(f"terrain.levels must be difficulties in {MIN_DIFFICULTY}.."
+                            f"{MAX_DIFFICULTY}, got {list(cfg.levels)}")
+        if len(cfg.levels) != cfg.n_levels:
+            problems.append(f"terrain.levels ({list(cfg.levels)}) must name terrain.n_levels "
+                            f"({cfg.n_levels}) difficulties")
+    elif cfg.n_levels > MAX_DIFFICULTY:  # rows 1..n_levels are the difficulties
+        problems.append(f"terrain.n_levels must be in 1..{MAX_DIFFICULTY} without terrain.levels,"
+                        f" got {cfg.n_levels}")
+    if problems:
+        raise ValueError("; ".join(problems))
 
 
 # --------------------------------------------------------------------------- difficulty

@@ -55,7 +55,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_biped import config as config_lib
-from mjx_biped import curriculum, evaluation, networks, paths, presets, sensing, terrain
+from mjx_biped import curriculum, evaluation, networks, presets, terrain
+from mjx_biped import env as env_lib
 from mjx_biped.config import CurriculumStage, TrainConfig
 from mjx_biped.evaluation import CheckpointError
 
@@ -166,10 +167,7 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     if cfg.ablation not in ABLATIONS:
         raise UsageError(f"unknown ablation {cfg.ablation!r}; valid: {', '.join(ABLATIONS)}")
     try:
-        curriculum.validate(cfg.env)
-        sensing.check_depth(cfg.env.depth)
-        sensing.check_path_obs(cfg.env.path_obs)
-        paths.check_spawn_jitter(cfg.env.spawn_lateral, cfg.env.spawn_yaw)
+        env_lib.check_config(cfg.env)
     except ValueError as e:
         raise UsageError(str(e)) from None
     positive = {"ppo.num_envs": p.num_envs, "ppo.num_timesteps": p.num_timesteps,

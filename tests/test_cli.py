@@ -68,6 +68,8 @@ TRAIN_CASES = [
     (["--terrain", "flat", "--stop-at", "0"], ["--stop-at", "(0, 100]"]),
     (["--terrain", "flat", "--stop-at", "101"], ["--stop-at", "(0, 100]"]),
     (["--terrain", "flat", "stop_at_pct=nan"], ["stop_at_pct", "0..100"]),
+    (["--terrain", "flat", "env.sim.substeps=0"], ["sim.substeps must be >= 1"]),
+    (["--terrain", "flat", "env.gait.hip_height=2"], ["out of reach", "gait.hip_height"]),
 ]
 
 EVAL_CASES = [
@@ -82,11 +84,12 @@ EVAL_CASES = [
     (["{existing}"], ["no finished checkpoint"]),
     (["{corrupt}", "--json", "{tmp}/out.json"], ["cannot read checkpoint"]),
     (["{corrupt}", "--json", "{tmp}/missing/out.json"], ["--json", "does not exist"]),
-    (["{corrupt}", "ppo.num_envs=8"], ["env.KEY=VALUE", "leg_in_terrain=true"]),
+    (["{corrupt}", "ppo.num_envs=8"], ["env.KEY=VALUE", "leg_in_terrain=false"]),
     (["{corrupt}", "--trials", "4", "env.termination"], ["env.KEY=VALUE"]),
     (["{corrupt}", "env.depth.enabled=false"], ["observes", "env.depth"]),
     (["{corrupt}", "env.path_obs.lookahead=()"], ["observes", "env.path_obs"]),
     (["{policy}", "env.spawn_lateral=-0.1"], ["spawn_lateral must be in 0..0.2 m"]),
+    (["{policy}", "env.termination.time_limit=-1"], ["termination.time_limit must be > 0 s"]),
 ]
 
 

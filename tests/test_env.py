@@ -108,6 +108,70 @@ def test_bad_spawn_jitter_is_a_one_line_error(key: str, value: float) -> None:
         mjx_biped.make_env("flat", dataclasses.replace(EnvConfig(), **{key: value}))
 
 
+# One bad setting per section of EnvConfig, and the words its message must hold.
+BAD_ENV_SETTINGS = [
+    ("sim.substeps=0", "sim.substeps must be >= 1"),
+    ("sim.control_hz=0", "sim.control_hz must be > 0 Hz"),
+    ("sim.impl=cuda", "sim.impl must be one of jax, warp"),
+    ("sim.model_dir=/no/such/folder", "sim.model_dir must be a folder holding scene.xml"),
+    ("terrain.n_variants=0", "terrain.n_variants must be >= 1"),
+    ("terrain.layout=test", "terrain.layout must be one of train, eval"),
+    ("terrain.levels=(10,)", "must name terrain.n_levels (10) difficulties"),
+    ("terrain.n_levels=13", "terrain.n_levels must be in 1..12"),
+    ("gait.step_time=0", "gait.step_time must give at least 2 control steps"),
+    ("gait.foot_lift=-0.1", "gait.foot_lift must be >= 0 m"),
+    ("gait.step_length=3", "target walk out of reach"),
+    ("guide.joint_kp=-1", "guide.joint_kp must be >= 0"),
+    ("guide.base_kd_lin=1,2,-3", "guide.base_kd_lin must be 3 gains >= 0"),
+    ("perturb.rate_hz=500", "perturb.rate_hz must be in 0..sim.control_hz (120)"),
+    ("perturb.duration_steps=0", "perturb.duration_steps must be >= 1"),
+    ("rewards.goal_c=-2", "rewards.goal_c must be >= 0"),
+    ("rewards.act_w=0.1", "rewards.act_w must be <= 0"),
+    ("rewards.pos_w=nan", "rewards.pos_w must be finite"),
+    ("termination.time_limit=0", "termination.time_limit must be > 0 s"),
+    ("termination.leg_depth=-0.01", "termination.leg_depth must be >= 0 m"),
+    ("termination.max_tilt=4", "termination.max_tilt must be in (0, pi]"),
+    ("goal_speed=0", "goal_speed must be > 0 m/s"),
+    ("spawn_height=-0.1", "spawn_height must be in 0..0.5 m"),
+    ("curriculum.guide_decay=1.5", "curriculum.guide_decay must be in (0, 1)"),
+    ("depth.width=0", "depth.width"),
+    ("path_obs.lookahead=(11,)", "path_obs.lookahead must be distances in 0..10 m"),
+]
+
+
+@pytest.mark.parametrize("override,words", BAD_ENV_SETTINGS, ids=[b[0] for b in BAD_ENV_SETTINGS])
+def test_check_config_names_the_bad_setting(override: str, words: str) -> None:
+    from mjx_biped import config as config_lib
+    from mjx_biped.env import check_config
+
+    cfg = config_lib.with_overrides(EnvConfig(), [override])
+    with pytest.raises(ValueError) as e:
+        check_config(cfg)
+    assert words in str(e.value) and "\n" not in str(e.value)
+
+
+def test_check_config_gives_every_problem_at_once_and_passes_the_presets() -> None:
+    from mjx_biped import config as config_lib
+    from mjx_biped import presets
+    from mjx_biped.env import check_config
+    from mjx_biped.training import UsageError, resolve_config
+
+    bad = config_lib.with_overrides(EnvConfig(), ["sim.substeps=0", "goal_speed=-1",
+                                                  "termination.leg_depth=-1"])
+    with pytest.raises(ValueError) as e:
+        check_config(bad)
+    assert [p.split(" must ")[0] for p in str(e.value).split("; ")] == [
+        "sim.substeps", "termination.leg_depth", "goal_speed"]
+    for name in presets.ABLATIONS:  # every preset, and the defaults, are valid configs
+        check_config(presets.apply(name, EnvConfig()))
+    # train.py and make_env refuse alike, before any heightfield is generated.
+    with pytest.raises(UsageError, match="termination.time_limit must be > 0 s"):
+        resolve_config("stairs", ["env.termination.time_limit=0"], on_cpu=True)
+    with pytest.raises(ValueError, match="perturb.duration_steps must be >= 1"):
+        mjx_biped.make_env("stairs", config_lib.with_overrides(
+            EnvConfig(), ["perturb.duration_steps=0"]))
+
+
 def test_default_reset_uses_config_levels(env) -> None:
     cfg = env.cfg
     init = curriculum.initial_levels(cfg)
