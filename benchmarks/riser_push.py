@@ -50,10 +50,13 @@ def sole_geom() -> tuple[float, str]:
     return r.sole_radius, " ".join(f"{x:g}" for x in model.geom_friction[g])
 
 
-def push_model(riser: float, timeconst: float, mass: float) -> tuple[mujoco.MjModel, float]:
-    """The one-riser heightfield and a free sole sphere; the x of the riser's top edge."""
+def push_model(riser: float, timeconst: float, mass: float, radius: float = 0.0
+               ) -> tuple[mujoco.MjModel, float]:
+    """The one-riser heightfield and a free sole sphere (of the sole's radius unless
+    `radius` > 0); the x of the riser's top edge."""
     sim = SimConfig()
-    radius, friction = sole_geom()
+    sole_radius, friction = sole_geom()
+    radius = radius or sole_radius
     cell = terrain.CELL
     half = cell * (NCOL - 1) / 2
     xml = f"""<mujoco>
@@ -76,10 +79,10 @@ def push_model(riser: float, timeconst: float, mass: float) -> tuple[mujoco.MjMo
 
 
 def push(riser: float, timeconst: float, mass: float, force: float, seconds: float,
-         engine: str) -> dict:
+         engine: str, radius: float = 0.0) -> dict:
     """One push: the furthest the centre got past the riser's top edge and its end height
     above the upper tread (cm)."""
-    model, edge = push_model(riser, timeconst, mass)
+    model, edge = push_model(riser, timeconst, mass, radius)
     radius = float(model.geom_size[1, 0])
     data = mujoco.MjData(model)
     # At rest on the lower tread, 3 cm short of touching the riser's foot.
@@ -94,7 +97,7 @@ def push(riser: float, timeconst: float, mass: float, force: float, seconds: flo
     else:
         from mujoco import mjx
 
-        rollout = _mjx_rollout_fn(riser, timeconst, mass, steps)
+        rollout = _mjx_rollout_fn(riser, timeconst, mass, steps, radius)
         xyz = np.asarray(rollout(mjx.put_data(model, data)))
     return {"past_edge_cm": round(100 * float(xyz[:, 0].max() - edge), 2),
             "end_above_tread_cm": round(100 * float(xyz[-1, 2] - radius - riser), 2),
@@ -102,13 +105,14 @@ def push(riser: float, timeconst: float, mass: float, force: float, seconds: flo
 
 
 @functools.cache
-def _mjx_rollout_fn(riser: float, timeconst: float, mass: float, steps: int):  # noqa: ANN202
+def _mjx_rollout_fn(riser: float, timeconst: float, mass: float, steps: int,  # noqa: ANN202
+                    radius: float):
     """The jitted MJX rollout of one model: the force and start are in the data, its
     argument, so each (model, steps) compiles once for all the forces."""
     import jax
     from mujoco import mjx
 
-    mx = mjx.put_model(push_model(riser, timeconst, mass)[0])
+    mx = mjx.put_model(push_model(riser, timeconst, mass, radius)[0])
 
     def rollout(dx):  # noqa: ANN001, ANN202
         def body(d, _):  # noqa: ANN001, ANN202
@@ -150,6 +154,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--riser", type=_arg_positive, default=terrain.artifact_size("stairs", 10),
                         help="m (default: the d10 stairs' riser)")
     parser.add_argument("--seconds", type=_arg_positive, default=0.5)
+    parser.add_argument("--radius", type=_arg_positive, nargs="+", default=None,
+                        help="m, sphere radii to push (default: the sole's)")
     parser.add_argument("--json", default=None, help="write the rows here (atomically)")
     args = parser.parse_args(argv)
     if args.json and not pathlib.Path(args.json).absolute().parent.is_dir():
@@ -160,15 +166,21 @@ def main(argv: list[str] | None = None) -> int:
           f"{100 * terrain.CELL:g} cm cell, pushed {args.seconds:g} s")
     print(f"{'timeconst':>9} {'force N':>8} | {'mujoco: past edge, end above tread (cm)':>40} | "
           f"{'mjx: past edge, end above tread (cm)':>38}")
-    for tc in args.timeconst:
-        for force in args.force:
-            row = {"timeconst": tc, "force": force}
-            for engine in ("mujoco", "mjx"):
-                row[engine] = push(args.riser, tc, args.mass, force, args.seconds, engine)
-            out["pushes"].append(row)
-            cells = [f"{row[e]['past_edge_cm']:8.2f} {row[e]['end_above_tread_cm']:8.2f} "
-                     f"{'THROUGH' if row[e]['through'] else 'stopped':>8}" for e in ("mujoco", "mjx")]
-            print(f"{tc:9.3f} {force:8.0f} | {cells[0]:>40} | {cells[1]:>38}", flush=True)
+    radii = args.radius or [sole_geom()[0]]
+    for radius in radii:
+        if len(radii) > 1 or args.radius:
+            print(f"sphere radius {100 * radius:g} cm")
+        for tc in args.timeconst:
+            for force in args.force:
+                row = {"radius": radius, "timeconst": tc, "force": force}
+                for engine in ("mujoco", "mjx"):
+                    row[engine] = push(args.riser, tc, args.mass, force, args.seconds, engine,
+                                       radius)
+                out["pushes"].append(row)
+                cells = [f"{row[e]['past_edge_cm']:8.2f} {row[e]['end_above_tread_cm']:8.2f} "
+                         f"{'THROUGH' if row[e]['through'] else 'stopped':>8}"
+                         for e in ("mujoco", "mjx")]
+                print(f"{tc:9.3f} {force:8.0f} | {cells[0]:>40} | {cells[1]:>38}", flush=True)
     tc = args.timeconst[0]
     for engine in ("mujoco", "mjx"):
         out["inside"][engine] = inside_contact(args.riser, tc, engine)

@@ -14,6 +14,7 @@ BAD_INPUT = [
     (["--mass", "0"], ["--mass", "> 0"]),
     (["--riser", "inf"], ["--riser", "> 0"]),
     (["--seconds", "x"], ["--seconds", "> 0"]),
+    (["--radius", "0.02", "-1"], ["--radius", "> 0"]),
     (["--json", "{tmp}/missing/out.json"], ["--json", "does not exist"]),
 ]
 
