@@ -516,11 +516,22 @@ terrain), deterministic policy, no guide forces; --perturb adds random pushes of
 env.KEY=VALUE overrides change the evaluation world against the run's own config.json, e.g.
 `env.termination.leg_in_terrain=false` to judge a policy without the leg check, or
 `env.terrain.kind=stairs` for a policy on another terrain; keys that change what the policy
-observes (env.depth.*, env.path_obs.*) are refused.
+observes (env.depth.*, env.path_obs.*) are refused, and so are those an evaluation sets
+itself (the levels: --difficulty, --guide, --perturb; the samples: --variants; the time
+limit: --time-limit; env.curriculum.*, which does not run here; env.terrain.layout).
 """
 
 # Env settings an evaluation may not change: the policy's inputs depend on them.
 _OBS_SECTIONS = ("depth", "path_obs")
+# Env settings an evaluation sets itself, so an override of one would be silently ignored;
+# each with what sets it instead.
+_EVAL_SETS = {
+    "env.terrain.levels": "--difficulty", "env.terrain.n_levels": "--difficulty",
+    "env.terrain.initial_difficulty": "--difficulty", "env.guide.initial_level": "--guide",
+    "env.perturb.initial_magnitude": "--perturb", "env.terrain.n_variants": "--variants",
+    "env.termination.time_limit": "--time-limit",
+    "env.terrain.layout": "the evaluation layout (seven artifacts) always",
+}
 
 
 def check_env_overrides(overrides: list[str]) -> None:
@@ -534,6 +545,13 @@ def check_env_overrides(overrides: list[str]) -> None:
         if section in _OBS_SECTIONS:
             raise ValueError(f"override {item!r} would change what the policy observes "
                              f"(env.{section}.* is fixed by its training)")
+        if section == "curriculum":
+            raise ValueError(f"override {item!r} would be ignored: no curriculum runs in an "
+                             f"evaluation (the levels are held by --difficulty, --guide, "
+                             f"--perturb)")
+        if key in _EVAL_SETS:
+            raise ValueError(f"override {item!r} would be ignored: the evaluation sets it "
+                             f"(use {_EVAL_SETS[key]})")
 
 
 def with_env_overrides(cfg: TrainConfig, overrides: list[str]) -> TrainConfig:
@@ -599,6 +617,11 @@ def arg_newtons(text: str) -> float:
                        "a number of newtons >= 0")
 
 
+def arg_seconds(text: str) -> float:
+    """argparse type: a finite duration > 0 (s)."""
+    return arg_checked(text, float, lambda v: 0 < v < math.inf, "a number of seconds > 0")
+
+
 def arg_guide_level(text: str) -> float:
     """argparse type: a guide level in 0..1."""
     return arg_checked(text, float, lambda v: 0.0 <= v <= 1.0, "a guide level in 0..1")
@@ -625,6 +648,13 @@ def build_parser(prog: str = "eval.py") -> Any:
     parser.add_argument("--guide", type=arg_guide_level, default=0.0, metavar="LEVEL",
                         help="guide force level f in 0..1 held during the trials (default 0: "
                              "the paper's evaluation; 1 = the full guide of training)")
+    parser.add_argument("--variants", type=arg_positive_int, default=None, metavar="N",
+                        help="random terrain samples the trials are spread over (default: "
+                             "the run's eval_variants); more samples, a tighter interval, "
+                             "about 5 MB of heightfield each at d10")
+    parser.add_argument("--time-limit", type=arg_seconds, default=None, metavar="SECONDS",
+                        help="seconds per trial (default: the run's eval_time_limit, where "
+                             "0 = twice the longest path's walk at the goal speed, plus 5 s)")
     parser.add_argument("--seed", type=int, default=0, help="random seed of the trials")
     parser.add_argument("--json", metavar="OUT.json", default=None,
                         help="also write the result (and per-trial values) as JSON")
@@ -663,6 +693,10 @@ def main(argv: list[str] | None = None, prog: str = "eval.py") -> int:
         cfg = with_env_overrides(cfg, args.overrides)
     except ValueError as e:
         parser.error(str(e))
+    if args.variants is not None:
+        cfg = dataclasses.replace(cfg, eval_variants=args.variants)
+    if args.time_limit is not None:
+        cfg = dataclasses.replace(cfg, eval_time_limit=args.time_limit)
     if args.video:
         from mjx_biped import render
 
@@ -672,7 +706,8 @@ def main(argv: list[str] | None = None, prog: str = "eval.py") -> int:
             parser.error(f"--video: {e}")
     env = eval_env_for(cfg, args.difficulty)
     print(f"evaluating {args.path} (step {step:,}) on {cfg.env.terrain.kind}: {args.trials} "
-          f"trials, time limit {env.cfg.termination.time_limit:.0f} s"
+          f"trials over {cfg.eval_variants} terrain samples, time limit "
+          f"{env.cfg.termination.time_limit:.0f} s"
           + (f", with {' '.join(args.overrides)}" if args.overrides else ""), file=sys.stderr,
           flush=True)
     result = evaluate(policy, env, trials=args.trials, difficulty=args.difficulty,

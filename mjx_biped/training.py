@@ -178,6 +178,9 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     for key, value in positive.items():
         if value <= 0:
             raise UsageError(f"{key} must be > 0, got {value}")
+    if not (cfg.eval_time_limit >= 0 and math.isfinite(cfg.eval_time_limit)):
+        raise UsageError(f"eval_time_limit must be >= 0 s (0 = from the longest evaluation "
+                         f"path), got {cfg.eval_time_limit}")
     if not (cfg.time_budget_s >= 0 and math.isfinite(cfg.time_budget_s)):
         raise UsageError(f"time_budget_s must be >= 0 seconds (0 = none), got {cfg.time_budget_s}")
     if not 0 <= cfg.stop_at_pct <= 100:  # also rejects NaN

@@ -70,6 +70,7 @@ TRAIN_CASES = [
     (["--terrain", "flat", "stop_at_pct=nan"], ["stop_at_pct", "0..100"]),
     (["--terrain", "flat", "env.sim.substeps=0"], ["sim.substeps must be >= 1"]),
     (["--terrain", "flat", "env.gait.hip_height=2"], ["out of reach", "gait.hip_height"]),
+    (["--terrain", "flat", "eval_time_limit=-1"], ["eval_time_limit", ">= 0"]),
 ]
 
 EVAL_CASES = [
@@ -80,6 +81,9 @@ EVAL_CASES = [
     (["{corrupt}", "--trials", "-3"], ["--trials", "positive integer"]),
     (["{corrupt}", "--perturb", "-5"], ["--perturb", ">= 0"]),
     (["{corrupt}", "--guide", "1.5"], ["--guide", "0..1"]),
+    (["{corrupt}", "--variants", "0"], ["--variants", "positive integer"]),
+    (["{corrupt}", "--time-limit", "-2"], ["--time-limit", "seconds > 0"]),
+    (["{corrupt}", "env.perturb.initial_magnitude=500"], ["ignored", "--perturb"]),
     (["{new}"], ["no such run directory or checkpoint"]),
     (["{existing}"], ["no finished checkpoint"]),
     (["{corrupt}", "--json", "{tmp}/out.json"], ["cannot read checkpoint"]),
@@ -89,7 +93,7 @@ EVAL_CASES = [
     (["{corrupt}", "env.depth.enabled=false"], ["observes", "env.depth"]),
     (["{corrupt}", "env.path_obs.lookahead=()"], ["observes", "env.path_obs"]),
     (["{policy}", "env.spawn_lateral=-0.1"], ["spawn_lateral must be in 0..0.2 m"]),
-    (["{policy}", "env.termination.time_limit=-1"], ["termination.time_limit must be > 0 s"]),
+    (["{policy}", "env.termination.max_tilt=0"], ["termination.max_tilt must be in (0, pi]"]),
 ]
 
 

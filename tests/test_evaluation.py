@@ -160,7 +160,13 @@ def test_env_overrides_change_the_world_not_the_observation() -> None:
                        (["env.path_obs.lookahead=(1.0,)"], "observes"),
                        (["env.terrain.kind=moon"], "flat, gaps, hurdles, stairs, steps"),
                        (["env.termination.nope=1"], "TerminationConfig has"),
-                       (["env.termination.leg_in_terrain=maybe"], "bool")):
+                       (["env.termination.leg_in_terrain=maybe"], "bool"),
+                       (["env.curriculum.mode=global"], "no curriculum runs in an evaluation"),
+                       (["env.terrain.n_variants=64"], "use --variants"),
+                       (["env.termination.time_limit=30"], "use --time-limit"),
+                       (["env.guide.initial_level=0.5"], "use --guide"),
+                       (["env.terrain.levels=(8,)"], "use --difficulty"),
+                       (["env.terrain.layout=train"], "evaluation layout")):
         with pytest.raises(ValueError, match=words):
             evaluation.with_env_overrides(cfg, bad)
 

@@ -197,12 +197,15 @@ def test_eval_cli_on_the_checkpoint(run: dict, cache: pathlib.Path,
     out_json, out_mp4 = tmp_path / "result.json", tmp_path / "walk.mp4"
     env = {k: v for k, v in subprocess_env(cache).items() if k != "MUJOCO_GL"}
     res = subprocess.run([sys.executable, "eval.py", str(run["dir"]), "--trials", "2",
+                          "--variants", "1", "--time-limit", "4",
                           "--json", str(out_json), "--video", str(out_mp4)],
                          cwd=REPO, env=env, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
     result = json.loads(out_json.read_text())
     assert result["step"] == TIMESTEPS and result["trials"] == 2
     assert result["difficulty"] == 10 and result["layout"] == "eval" and result["perturb"] == 0
+    # --variants 1: both trials on one sample (the run's eval_variants is 4); --time-limit 4.
+    assert result["terrain_samples"] == 1 and result["time_limit_s"] == 4.0
     assert 0.0 <= result["distance_pct"] <= 100.0
     assert sum(result["histogram"]) == 2
     assert np.mean(result["per_trial_distance_pct"]) == pytest.approx(result["distance_pct"],
