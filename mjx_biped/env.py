@@ -536,8 +536,8 @@ def check_config(cfg: EnvConfig) -> None:
             check()
         except ValueError as e:
             problems.append(str(e))
-    if not (math.isfinite(cfg.goal_speed) and cfg.goal_speed > 0):
-        problems.append(f"goal_speed must be > 0 m/s, got {cfg.goal_speed}")
+    if not (math.isfinite(cfg.goal_speed) and cfg.goal_speed >= 0):  # 0: stand in place
+        problems.append(f"goal_speed must be >= 0 m/s, got {cfg.goal_speed}")
     if not 0 <= cfg.spawn_height <= MAX_SPAWN_HEIGHT:  # also rejects NaN
         problems.append(f"spawn_height must be in 0..{MAX_SPAWN_HEIGHT:g} m, got "
                         f"{cfg.spawn_height}")

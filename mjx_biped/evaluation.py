@@ -155,6 +155,9 @@ def make_eval_env(kind: str, difficulty: int, config: EnvConfig | None = None,
     tcfg = dataclasses.replace(cfg.terrain, kind=kind, layout=layout, n_levels=1,
                                levels=(difficulty,), n_variants=n_variants,
                                initial_difficulty=difficulty)
+    if time_limit <= 0 and not cfg.goal_speed > 0:
+        raise ValueError("an evaluation at goal_speed 0 needs a time limit (eval_time_limit, "
+                         "eval.py --time-limit): its paths are never walked")
     grid = terrain.build_grid(kind, 1, n_variants, tcfg.seed, layout=layout, levels=[difficulty])
     limit = time_limit if time_limit > 0 else time_limit_for(grid.path_length.max(),
                                                               cfg.goal_speed)

@@ -131,7 +131,7 @@ BAD_ENV_SETTINGS = [
     ("termination.time_limit=0", "termination.time_limit must be > 0 s"),
     ("termination.leg_depth=-0.01", "termination.leg_depth must be >= 0 m"),
     ("termination.max_tilt=4", "termination.max_tilt must be in (0, pi]"),
-    ("goal_speed=0", "goal_speed must be > 0 m/s"),
+    ("goal_speed=-1", "goal_speed must be >= 0 m/s"),
     ("spawn_height=-0.1", "spawn_height must be in 0..0.5 m"),
     ("curriculum.guide_decay=1.5", "curriculum.guide_decay must be in (0, 1)"),
     ("depth.width=0", "depth.width"),

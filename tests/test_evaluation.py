@@ -8,6 +8,7 @@ compiled rollout (the levels are data, not constants).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import pathlib
 
@@ -169,6 +170,12 @@ def test_env_overrides_change_the_world_not_the_observation() -> None:
                        (["env.terrain.layout=train"], "evaluation layout")):
         with pytest.raises(ValueError, match=words):
             evaluation.with_env_overrides(cfg, bad)
+
+
+def test_an_evaluation_standing_in_place_needs_a_time_limit() -> None:
+    still = dataclasses.replace(FAST, goal_speed=0.0)  # a valid env: the target is to stand
+    with pytest.raises(ValueError, match="goal_speed 0 needs a time limit"):
+        evaluation.make_eval_env("flat", 1, still, n_variants=1)
 
 
 def test_load_policy_rejects_missing_unfinished_and_corrupt(tmp_path: pathlib.Path) -> None:
