@@ -31,7 +31,7 @@ _ANKLE_PITCH = JOINTS_PER_LEG.index("ankle_pitch")
 def check_gait(cfg: GaitConfig, control_hz: float) -> None:
     """Raise ValueError, naming the keys and what is valid, for a walk that cannot be tabled.
 
-    The stride's reach is checked where the table is built (leg_ik needs the robot's legs).
+    The stride's reach needs the robot's legs: env.check_robot builds the table to check it.
     """
     problems = []
     if control_hz > 0 and np.isfinite(control_hz):  # sim.control_hz is checked on its own
