@@ -7,8 +7,9 @@
 """
 
 from mjx_biped.config import EnvConfig, TrainConfig
-from mjx_biped.env import BipedEnv, make_env
+from mjx_biped.env import BipedEnv, check_config, make_env
 from mjx_biped.evaluation import load_policy
 from mjx_biped.terrain import TERRAINS
 
-__all__ = ["BipedEnv", "EnvConfig", "TERRAINS", "TrainConfig", "load_policy", "make_env"]
+__all__ = ["BipedEnv", "EnvConfig", "TERRAINS", "TrainConfig", "check_config", "load_policy",
+           "make_env"]

@@ -162,6 +162,7 @@ def test_check_config_gives_every_problem_at_once_and_passes_the_presets() -> No
         check_config(bad)
     assert [p.split(" must ")[0] for p in str(e.value).split("; ")] == [
         "sim.substeps", "termination.leg_depth", "goal_speed"]
+    assert mjx_biped.check_config is check_config  # the public name
     for name in presets.ABLATIONS:  # every preset, and the defaults, are valid configs
         check_config(presets.apply(name, EnvConfig()))
     # train.py and make_env refuse alike, before any heightfield is generated.
