@@ -554,11 +554,9 @@ def make_env(terrain_kind: str = "flat", config: EnvConfig | None = None, **terr
              ) -> BipedEnv:
     """Build the environment for one terrain type (flat, gaps, hurdles, stairs, steps)."""
     cfg = config or EnvConfig()
-    if terrain_kind not in terrain.TERRAINS:
-        raise ValueError(f"unknown terrain {terrain_kind!r}; valid: {', '.join(terrain.TERRAINS)}")
     tcfg = dataclasses.replace(cfg.terrain, kind=terrain_kind, **terrain_overrides)
     cfg = dataclasses.replace(cfg, terrain=tcfg)
-    check_config(cfg)  # before the grid is built
+    check_config(cfg)  # the terrain's name and every other setting, before the grid is built
     grid = terrain.build_grid(tcfg.kind, tcfg.n_levels, tcfg.n_variants, tcfg.seed,
                               layout=tcfg.layout, levels=tcfg.levels or None)
     return BipedEnv(cfg, grid)

@@ -147,26 +147,24 @@ def make_eval_env(kind: str, difficulty: int, config: EnvConfig | None = None,
     The time limit is `time_limit` if positive, else from the longest path of the grid.
     """
     cfg = config or EnvConfig()
-    if kind not in terrain.TERRAINS:
-        raise ValueError(f"unknown terrain {kind!r}; valid: {', '.join(terrain.TERRAINS)}")
     difficulty = check_difficulty(difficulty)
-    if n_variants < 1:
-        raise ValueError(f"n_variants must be >= 1, got {n_variants}")
     tcfg = dataclasses.replace(cfg.terrain, kind=kind, layout=layout, n_levels=1,
                                levels=(difficulty,), n_variants=n_variants,
                                initial_difficulty=difficulty)
+    # No curriculum runs here; its top level is raised so a d11 or d12 evaluation of a run
+    # trained to d10 is a valid config (terrain.initial_difficulty <= max_difficulty).
+    curr = dataclasses.replace(cfg.curriculum,
+                               max_difficulty=max(cfg.curriculum.max_difficulty, difficulty))
+    cfg = dataclasses.replace(cfg, terrain=tcfg, curriculum=curr)
+    check_config(cfg)  # kind, n_variants and the rest, before the grid is generated
     if time_limit <= 0 and not cfg.goal_speed > 0:
         raise ValueError("an evaluation at goal_speed 0 needs a time limit (eval_time_limit, "
                          "eval.py --time-limit): its paths are never walked")
     grid = terrain.build_grid(kind, 1, n_variants, tcfg.seed, layout=layout, levels=[difficulty])
     limit = time_limit if time_limit > 0 else time_limit_for(grid.path_length.max(),
                                                               cfg.goal_speed)
-    # No curriculum runs here; its top level is raised so a d11 or d12 evaluation of a run
-    # trained to d10 is a valid config (terrain.initial_difficulty <= max_difficulty).
-    curr = dataclasses.replace(cfg.curriculum,
-                               max_difficulty=max(cfg.curriculum.max_difficulty, difficulty))
-    cfg = dataclasses.replace(cfg, terrain=tcfg, curriculum=curr,
-                              termination=dataclasses.replace(cfg.termination, time_limit=limit))
+    cfg = dataclasses.replace(cfg, termination=dataclasses.replace(cfg.termination,
+                                                                   time_limit=limit))
     return BipedEnv(cfg, grid)
 
 

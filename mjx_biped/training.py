@@ -161,13 +161,10 @@ def cpu_depth_notice(cfg: TrainConfig, on_cpu: bool) -> str | None:
 def validate(cfg: TrainConfig) -> TrainConfig:
     """Raise UsageError for settings Brax PPO or the env would reject later."""
     p = cfg.ppo
-    if cfg.env.terrain.kind not in terrain.TERRAINS:
-        raise UsageError(f"unknown terrain {cfg.env.terrain.kind!r}; valid: "
-                         f"{', '.join(terrain.TERRAINS)}")
     if cfg.ablation not in ABLATIONS:
         raise UsageError(f"unknown ablation {cfg.ablation!r}; valid: {', '.join(ABLATIONS)}")
     try:
-        env_lib.check_config(cfg.env)
+        env_lib.check_config(cfg.env)  # the terrain's name among them
     except ValueError as e:
         raise UsageError(str(e)) from None
     positive = {"ppo.num_envs": p.num_envs, "ppo.num_timesteps": p.num_timesteps,
