@@ -350,6 +350,25 @@ class PPOConfig:
 
 
 @dataclass(frozen=True)
+class InitConfig:
+    """Where a new run's networks start (train.py --init-from): fresh, or another run's
+    checkpoint, to fine-tune it under a changed config (a curriculum rule, a reward weight)
+    or to carry one terrain's policy to another. Brax PPO takes the parameters; Adam's
+    moments and the step count start afresh, as for a new run. Used only when the run
+    starts: a --resume continues from the run's own checkpoints."""
+
+    # A run directory (its latest finished checkpoint), its checkpoints/ or one step's
+    # directory; "" = freshly initialised networks.
+    path: str = ""
+    # Also start every env at the checkpoint's per-env curriculum levels (same terrain and
+    # ppo.num_envs; streaks restart at 0). False: the config's initial levels.
+    levels: bool = False
+    # Take the checkpoint's value network too. False: a fresh one (for changed rewards,
+    # whose returns the old critic would misjudge); the normaliser and policy are taken.
+    value: bool = True
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     """A training run: env + PPO + bookkeeping."""
 
@@ -370,6 +389,7 @@ class TrainConfig:
     # Local accelerators to train on (train.py --devices; Brax PPO's max_devices_per_host):
     # the envs are split across them and the gradients averaged. 0 = every local device.
     devices: int = 0
+    init: InitConfig = field(default_factory=InitConfig)  # the networks' starting point
 
 
 # --------------------------------------------------------------------------------------
@@ -431,6 +451,22 @@ def _set_path(node: Any, path: list[str], value: str, full_key: str) -> Any:
 def to_dict(cfg: Any) -> dict:
     """A JSON-ready dict of a config tree."""
     return dataclasses.asdict(cfg)
+
+
+def changes(old: Any, new: Any) -> dict[str, list]:
+    """{dotted key: [old value, new value]} for every leaf where two config trees differ."""
+    def flat(tree: dict, prefix: str = "") -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for key, value in tree.items():
+            if isinstance(value, dict):
+                out.update(flat(value, f"{prefix}{key}."))
+            else:
+                out[f"{prefix}{key}"] = list(value) if isinstance(value, tuple) else value
+        return out
+
+    a = flat(old if isinstance(old, dict) else to_dict(old))
+    b = flat(new if isinstance(new, dict) else to_dict(new))
+    return {k: [a.get(k), b.get(k)] for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)}
 
 
 # Keys added with a default that changes what a run does, each with the value that a config

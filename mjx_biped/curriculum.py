@@ -25,6 +25,8 @@ In the global mode (`mode="global"`) one set of levels is shared: the batch adva
 
 from __future__ import annotations
 
+from dataclasses import fields as dataclasses_fields
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -106,6 +108,53 @@ def validate(cfg: EnvConfig) -> None:
                             f"({c.guide_threshold}): there is no guide level to return to")
     if problems:
         raise ValueError("; ".join(problems))
+
+
+def check_levels(levels: dict[str, np.ndarray], cfg: EnvConfig) -> list[str]:
+    """Problems with a batch of levels (as stored in a checkpoint) under `cfg`'s curriculum,
+    one line each; empty when every env's levels are ones this curriculum can hold.
+
+    For a run that starts at another run's levels (TrainConfig.init.levels) under a changed
+    config: an env in a stage this config disables, or beyond its limits, would otherwise
+    train under rules that never lead there.
+    """
+    c = cfg.curriculum
+    names = [f.name for f in dataclasses_fields(Levels)]
+    missing = [n for n in names if n not in levels]
+    if missing:
+        return [f"levels lack {', '.join(missing)}"]
+    d, f, p, stage = (np.asarray(levels[n]) for n in ("difficulty", "guide", "perturb", "stage"))
+    problems = []
+    enabled = {int(CurriculumStage.TERRAIN): c.stage1, int(CurriculumStage.GUIDE): c.stage2,
+               int(CurriculumStage.PERTURB): c.stage3, int(CurriculumStage.DONE): True}
+    unknown = sorted({int(s) for s in stage.ravel()} - set(enabled))
+    if unknown:
+        problems.append(f"unknown curriculum stages {unknown} (valid: 1..4)")
+    off = sorted({int(s) for s in stage.ravel() if enabled.get(int(s)) is False})
+    for s in off:
+        name = CurriculumStage(s).name.lower()
+        problems.append(f"{int(np.sum(stage == s))} envs are in stage {s} ({name}), which "
+                        f"this config turns off (curriculum.stage{s}=false)")
+    if d.min() < 1 or d.max() > c.max_difficulty:
+        problems.append(f"difficulties {int(d.min())}..{int(d.max())} outside "
+                        f"1..curriculum.max_difficulty ({c.max_difficulty})")
+    # Stage 1 ends at max_difficulty, and without stage 1 every env trains there.
+    at_top = stage != int(CurriculumStage.TERRAIN) if c.stage1 else np.ones(d.shape, bool)
+    if np.any(at_top & (d != c.max_difficulty)):
+        problems.append(f"{int(np.sum(at_top & (d != c.max_difficulty)))} envs "
+                        + ("past stage 1" if c.stage1 else "(stage 1 off)")
+                        + f" are not at curriculum.max_difficulty ({c.max_difficulty})")
+    top = cfg.guide.initial_level if c.stage2 else 0.0
+    if f.min() < 0 or f.max() > top + 1e-6:
+        problems.append(f"guide levels {float(f.min()):.3g}..{float(f.max()):.3g} outside "
+                        f"0..{top:g} (guide.initial_level, 0 without stage 2)")
+    p_lo = cfg.perturb.initial_magnitude
+    p_hi = max(c.perturb_end, p_lo) if c.stage3 else p_lo
+    if p.min() < p_lo - 1e-3 or p.max() > p_hi + 1e-3:
+        problems.append(f"perturbation magnitudes {float(p.min()):g}..{float(p.max()):g} N "
+                        f"outside perturb.initial_magnitude..curriculum.perturb_end "
+                        f"({p_lo:g}..{p_hi:g})")
+    return problems
 
 
 def _first_stage(c: CurriculumConfig) -> CurriculumStage:

@@ -195,6 +195,10 @@ def validate(cfg: TrainConfig) -> TrainConfig:
             f"ppo.batch_size * ppo.num_minibatches ({p.batch_size} * {p.num_minibatches}) must "
             f"be a multiple of ppo.num_envs ({p.num_envs})")
     _validate_devices(cfg)
+    if not cfg.init.path and (cfg.init.levels or not cfg.init.value):
+        raise UsageError("init.levels and init.value choose what a run takes from init.path "
+                         "(train.py --init-from CHECKPOINT); set it, or leave them at their "
+                         "defaults")
     try:
         evaluation.check_difficulty(cfg.eval_difficulty)
     except ValueError as e:
@@ -298,6 +302,7 @@ class RunDir:
     curve = property(lambda self: self.root / "curve.png")
     tensorboard = property(lambda self: self.root / "tb")
     resumes = property(lambda self: self.root / "resumes.jsonl")
+    init = property(lambda self: self.root / "init.json")  # where --init-from started it
 
 
 def default_run_dir(terrain_kind: str, root: str = "runs") -> pathlib.Path:
@@ -852,6 +857,65 @@ def prepare_run(run_dir: pathlib.Path, cfg: TrainConfig | None, resume: bool,
     return saved, {"params": params, "levels": levels, "meta": meta, "step": int(meta["step"])}
 
 
+# Settings that change the networks' inputs or parameter shapes: named when a checkpoint's
+# parameters do not fit a run that starts from it.
+_NETWORK_KEYS = ("env.depth.", "env.path_obs.", "ppo.policy_hidden", "ppo.value_hidden",
+                 "ppo.cnn.", "ppo.normalize_observations")
+
+
+def prepare_init(cfg: TrainConfig) -> tuple[TrainConfig, dict | None]:
+    """Read and check the checkpoint a new run starts from (cfg.init); (cfg, None) without one.
+
+    Returns the config with init.path resolved to the absolute directory of the one
+    checkpoint step taken (a run directory names its latest finished one: the record stays
+    exact if the source run goes on), and {"params", "levels" (None unless init.levels),
+    "meta", "step", "path", "changes"}: `changes` lists every setting of this run that
+    differs from the source's. The parameters must fit this config's network; whether the
+    env's observations fit is checked once the env is built (`_Run`).
+    """
+    i = cfg.init
+    if not i.path:
+        return cfg, None
+    try:
+        directory, step = find_checkpoint(i.path)
+        step_dir = next(c for c in directory.iterdir() if c.name.isdigit() and int(c.name) == step)
+        raw, levels, meta = read_checkpoint(step_dir)
+        source = config_lib.from_dict(TrainConfig, config_lib.with_legacy_defaults(
+            dict(meta["config"])))
+    except CheckpointError as e:
+        raise UsageError(f"cannot start from {i.path}: {e}") from None
+    except (ValueError, TypeError, KeyError) as e:
+        raise UsageError(f"cannot start from {i.path}: its config is unreadable: {e}") from None
+    path = step_dir.absolute()
+    cfg = dataclasses.replace(cfg, init=dataclasses.replace(i, path=str(path)))
+    changes = {k: v for k, v in config_lib.changes(source, cfg).items()
+               if not k.startswith("init.")}
+    try:
+        params = params_from_checkpoint(raw, cfg, meta)
+    except CheckpointError as e:
+        net = [k for k in changes if k.startswith(_NETWORK_KEYS)]
+        raise UsageError(f"cannot start from {path}: {e}"
+                         + (f" (changed from the source run: {', '.join(net)})" if net else "")
+                         ) from None
+    if i.levels:
+        problems = []
+        if source.env.terrain.kind != cfg.env.terrain.kind:
+            problems.append(f"they are {source.env.terrain.kind} levels and this run trains "
+                            f"{cfg.env.terrain.kind}")
+        n = len(np.asarray(levels.get("difficulty", ())))
+        if n != cfg.ppo.num_envs:
+            problems.append(f"they are {n} envs' and this run has ppo.num_envs="
+                            f"{cfg.ppo.num_envs}")
+        problems += curriculum.check_levels(levels, cfg.env) if not problems else []
+        if problems:
+            raise UsageError(f"init.levels: cannot start at the levels of {path}: "
+                             + "; ".join(problems))
+        # The streaks restart: a changed rule may count them otherwise (failures < 0).
+        levels = dict(levels, streak=np.zeros_like(np.asarray(levels["streak"])))
+    return cfg, {"params": params, "levels": levels if i.levels else None, "meta": meta,
+                 "step": step, "path": str(path), "changes": changes}
+
+
 def _resume_plan(cfg: TrainConfig, meta: dict) -> Plan:
     """The saved run's epoch size, with as many epochs as the (maybe extended) total needs."""
     per_epoch = int(meta["steps_per_epoch"])
@@ -895,6 +959,19 @@ def over_budget(elapsed_s: float, next_epoch_s: float, budget_s: float) -> bool:
     return budget_s > 0 and elapsed_s + next_epoch_s > budget_s
 
 
+def _check_init_fits(init: dict, obs_size: dict, action_size: int) -> None:
+    """UsageError unless the env's observations and actions are those the checkpoint's
+    networks were trained on (the parameter shapes were checked by prepare_init)."""
+    theirs = {k: tuple(v) for k, v in init["meta"]["observation_size"].items()}
+    if theirs != obs_size or int(init["meta"]["action_size"]) != action_size:
+        env = [k for k in init["changes"] if k.startswith(("env.depth.", "env.path_obs."))]
+        raise UsageError(
+            f"cannot start from {init['path']}: its networks observe {theirs} "
+            f"({init['meta']['action_size']} actions), this run's env gives {obs_size} "
+            f"({action_size})" + (f"; changed from the source run: {', '.join(env)}" if env
+                                 else ""))
+
+
 class _TimeBudgetReached(Exception):
     """Raised from Brax's callback to end a run at its wall-clock budget (after a checkpoint)."""
 
@@ -916,17 +993,20 @@ class _Run:
     """
 
     def __init__(self, cfg: TrainConfig, run: RunDir, checkpoint: dict | None,
-                 show_progress: bool, say: Callable[[str], None]):
+                 show_progress: bool, say: Callable[[str], None], init: dict | None = None):
         from concurrent.futures import ThreadPoolExecutor
 
         from mjx_biped.env import make_env
 
         self.cfg, self.run, self.checkpoint, self.say = cfg, run, checkpoint, say
+        self.init = None if checkpoint else init  # a resume continues its own checkpoint
         self.lead = jax.process_index() == 0
         self.offset = checkpoint["step"] if checkpoint else 0
         self.plan = _resume_plan(cfg, checkpoint["meta"]) if checkpoint else make_plan(cfg)
         self.env = make_env(cfg.env.terrain.kind, cfg.env)
         self.obs_size = {k: tuple(v) for k, v in self.env.observation_size.items()}
+        if self.init is not None:  # before anything is written
+            _check_init_fits(self.init, self.obs_size, self.env.action_size)
         self.pool = ThreadPoolExecutor(max_workers=1)
         self.progress = Progress(self.plan.total, self.offset, cfg.env.terrain.kind,
                                  enabled=show_progress and self.lead)
@@ -966,9 +1046,9 @@ class _Run:
         if isinstance(env, _IdleEvalEnv):
             return env
         restored = None
-        if self.checkpoint:
-            restored = curriculum.Levels(**{k: np.asarray(v)
-                                            for k, v in self.checkpoint["levels"].items()})
+        start = self.checkpoint or self.init
+        if start and start["levels"] is not None:
+            restored = curriculum.Levels(**{k: np.asarray(v) for k, v in start["levels"].items()})
         # The wrapper reports the levels on the last env step of every epoch. Brax pmaps it
         # over the training devices (every process's), each holding num_envs / devices
         # envs: with the axis name it splits the restored levels by device and reports
@@ -1002,6 +1082,8 @@ class _Run:
             if self.checkpoint:
                 self._record_resume(global_step, params)
             else:  # evaluate the initial policy while Brax compiles its training epoch
+                if self.init is not None:
+                    self._record_init(params)
                 policy = evaluation.brax_policy(self.make_policy, params)
                 self.pending = self.pool.submit(self._evaluate, policy)
                 # Its line is written when the first epoch ends; its wall_s is now, when
@@ -1081,6 +1163,18 @@ class _Run:
                 "note": "per-env Levels at the end of the epoch (envs are exchangeable)"},
         }
 
+    def _record_init(self, params: Any) -> None:
+        """init.json: the checkpoint this run started from, what it took, what changed."""
+        i, source = self.cfg.init, self.init
+        taken = tuple(params[:2]) if not i.value else params  # normaliser, policy (, value)
+        want = source["params"][:2] if not i.value else source["params"]
+        record = {"time": _now(), "from": source["path"], "from_step": source["step"],
+                  "from_params_digest": source["meta"].get("params_digest"),
+                  "levels": i.levels, "value": i.value,
+                  "taken_digest": params_digest(taken), "equal": params_digest(taken)
+                  == params_digest(want), "changes": source["changes"]}
+        _write_atomic(self.run.init, (json.dumps(record, indent=2) + "\n").encode())
+
     def _record_resume(self, step: int, params: Any) -> None:
         digest = params_digest(params)
         saved = self.checkpoint["meta"]["params_digest"]
@@ -1102,7 +1196,8 @@ class _Run:
                  f"{plan.steps_per_epoch:,} ({p.num_envs} envs on {on}, unroll "
                  f"{p.unroll_length}, batch {p.batch_size} x {p.num_minibatches} minibatches); "
                  + (f"resuming at step {self.offset:,}, {remaining} reports to go"
-                    if self.checkpoint else "new run"))
+                    if self.checkpoint else "new run" + (
+                        f" from {self.init['path']}" if self.init else "")))
         _brax_compat()
         try:
             if remaining > 0:
@@ -1128,7 +1223,8 @@ class _Run:
                     eval_env=_IdleEvalEnv(self.obs_size, self.env.action_size), num_eval_envs=1,
                     log_training_metrics=True, run_evals=False,
                     progress_fn=self.progress_fn, policy_params_fn=self.policy_params_fn,
-                    restore_params=self.checkpoint["params"] if self.checkpoint else None,
+                    restore_params=(self.checkpoint or self.init or {}).get("params"),
+                    restore_value_fn=self.init is None or cfg.init.value,
                 )
             else:
                 self.say(f"run {self.run.root} is already complete ({self.offset:,} steps)")
@@ -1161,10 +1257,11 @@ class _Run:
 
 def train(cfg: TrainConfig, run_dir: str | pathlib.Path, resume: bool = False,
           checkpoint: dict | None = None, show_progress: bool = True,
-          log: Callable[[str], None] | None = None) -> dict:
+          log: Callable[[str], None] | None = None, init: dict | None = None) -> dict:
     """Train a new run, or continue one (resume), in `run_dir`; returns a summary dict.
 
-    `checkpoint` is what `prepare_run` returned (read here if resuming without it).
+    `checkpoint` is what `prepare_run` returned (read here if resuming without it); `init`
+    what `prepare_init` returned for a new run with cfg.init.path (read here without it).
     """
     run = RunDir(pathlib.Path(run_dir))
     lead = jax.process_index() == 0  # several processes: only process 0 writes the run dir
@@ -1174,11 +1271,13 @@ def train(cfg: TrainConfig, run_dir: str | pathlib.Path, resume: bool = False,
         if lead:
             prepare_run(run.root, cfg, resume=False)
         checkpoint = None
+        if init is None:
+            cfg, init = prepare_init(cfg)
     validate(cfg)
     # The other processes of a multi-process run train silently.
     say = (log or (lambda line: print(line, file=sys.stderr, flush=True))) if lead else (
         lambda line: None)
-    return _Run(cfg, run, checkpoint, show_progress, say)()
+    return _Run(cfg, run, checkpoint, show_progress, say, init=None if resume else init)()
 
 
 def _fmt(value: float | None, spec: str) -> str:
@@ -1213,6 +1312,11 @@ run directory (default runs/<terrain>-<timestamp>):
   --resume continues the latest finished checkpoint of --run-dir (or of the newest
   runs/<terrain>-*): parameters and normaliser restored, step count continued toward the
   same total (Brax PPO cannot restore Adam's state: it restarts). --timesteps may extend it.
+  --init-from CHECKPOINT starts a new run (its own config, steps from 0) with another run's
+  networks: fine-tuning under a changed setting, e.g.
+    python train.py --terrain stairs --init-from runs/stairs-A init.levels=true \\
+      env.curriculum.guide_recover_after=3
+  init.json records the checkpoint taken and every setting changed from its run.
 
 several accelerators (README "Scaling out"):
   One host: every local device trains (Brax PPO data parallelism: ppo.num_envs split over
@@ -1243,6 +1347,12 @@ def build_parser(prog: str = "train.py") -> Any:
                         help="run directory (default: runs/<terrain>-<timestamp>)")
     parser.add_argument("--resume", action="store_true",
                         help="continue the run in --run-dir (or the newest runs/<terrain>-*)")
+    parser.add_argument("--init-from", default=None, metavar="CHECKPOINT",
+                        help="start the new run's networks (normaliser, policy, value) from "
+                             "another run's checkpoint: a run directory (its latest), its "
+                             "checkpoints/ or one step (init.path; init.levels=true also "
+                             "starts every env at its curriculum levels, init.value=false "
+                             "takes a fresh value network)")
     parser.add_argument("--ablation", default="full", metavar="NAME",
                         help=f"curriculum preset: {', '.join(ABLATIONS)} (default: full)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -1347,6 +1457,7 @@ def main(argv: list[str] | None = None, prog: str = "train.py") -> int:
             else:
                 parser.error("--resume needs --run-dir (or --terrain to pick the newest run)")
             changed = [n for n, v in (("--num-envs", args.num_envs), ("--seed", args.seed),
+                                      ("--init-from", args.init_from),
                                       ("overrides", overrides or None)) if v is not None]
             if changed or args.ablation != "full":
                 parser.error("--resume continues the saved config.json; drop "
@@ -1363,12 +1474,15 @@ def main(argv: list[str] | None = None, prog: str = "train.py") -> int:
                 parser.error("--terrain is required for a new run; choose from "
                              + ", ".join(terrain.TERRAINS))
             on_cpu = backend() == "cpu"
+            if args.init_from is not None:  # before the overrides: init.levels etc. beat it
+                overrides = [f"init.path={args.init_from}"] + overrides
             cfg = resolve_config(args.terrain, overrides, args.num_envs, args.timesteps,
                                  args.seed, args.ablation, on_cpu=on_cpu, devices=args.devices)
             run_dir = pathlib.Path(args.run_dir) if args.run_dir else default_run_dir(args.terrain)
             if lead:  # the other processes write nothing (and may see the lead's new dir)
                 prepare_run(run_dir, cfg, resume=False)
             checkpoint = None
+            cfg, init = prepare_init(cfg)
             if on_cpu and lead:
                 print(f"no accelerator (jax backend: cpu): small CPU configuration "
                       f"({cfg.ppo.num_envs} envs, {cfg.ppo.num_timesteps:,} steps); "
@@ -1376,12 +1490,19 @@ def main(argv: list[str] | None = None, prog: str = "train.py") -> int:
                 notice = cpu_depth_notice(cfg, on_cpu)
                 if notice:
                     print(notice, file=sys.stderr, flush=True)
+            if init is not None and lead:
+                print(f"starting from {init['path']} (step {init['step']:,}); changed from "
+                      "its run: " + (", ".join(f"{k}={v[1]}" for k, v in init["changes"].items())
+                                     or "nothing"), file=sys.stderr, flush=True)
     except UsageError as e:
         parser.error(str(e))
     if args.time_budget is not None:  # a per-call limit: it may differ on every --resume
         cfg = dataclasses.replace(cfg, time_budget_s=args.time_budget)
     if args.stop_at is not None:  # likewise per call
         cfg = dataclasses.replace(cfg, stop_at_pct=args.stop_at)
-    train(cfg, run_dir, resume=args.resume, checkpoint=checkpoint,
-          show_progress=not args.no_progress)
+    try:
+        train(cfg, run_dir, resume=args.resume, checkpoint=checkpoint,
+              show_progress=not args.no_progress, init=None if args.resume else init)
+    except UsageError as e:  # the checkpoint's observations do not fit the env (_Run)
+        parser.error(str(e))
     return 0

@@ -10,6 +10,7 @@ compile in the resumed run and in eval.py.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import pathlib
@@ -582,3 +583,158 @@ def test_reading_a_checkpoint_logs_no_read_only_warning(caplog):
     assert meta["step"] == 3_865_600 and "guide" in levels
     assert not [r for r in caplog.records if "read only" in r.getMessage()
                 or "read_only" in r.getMessage()]
+
+
+# ---- --init-from: a new run that starts from another run's checkpoint ---------------------
+
+
+def _levels_checkpoint(run: dict, folder: pathlib.Path, levels: dict) -> pathlib.Path:
+    """A copy of the run's last checkpoint (params, config) with `levels` put in its slot."""
+    raw, _, meta = training.read_checkpoint(run["dir"])
+    cfg = training.load_config(run["dir"] / "config.json")
+    params = training.params_from_checkpoint(raw, cfg, meta)
+    manager = training._manager(folder / "checkpoints")
+    training.save_checkpoint(manager, 7, params, levels, dict(meta, step=7))
+    manager.close()
+    return folder
+
+
+def _init_cfg(source: pathlib.Path, *overrides: str) -> TrainConfig:
+    return training.resolve_config("flat", TINY + [f"init.path={source}", *overrides],
+                                   timesteps=TIMESTEPS, on_cpu=True)
+
+
+def test_init_from_hands_brax_the_checkpoint_and_its_levels(
+        run: dict, tmp_path: pathlib.Path, brax_kwargs: list[dict]) -> None:
+    """--init-from: Brax's restore_params are the checkpoint's (digest), the value network
+    only with init.value, and with init.levels the wrapper starts every env at the stored
+    levels with its streak at 0; the config records the exact step taken."""
+    stored = {"difficulty": np.array([2, 1, 2, 1], np.int32),
+              "guide": np.array([1.0, 1.0, 1.0, 1.0], np.float32),
+              "perturb": np.full(4, 50.0, np.float32),
+              "stage": np.ones(4, np.int32), "streak": np.array([2, 0, 1, 0], np.int32)}
+    source = _levels_checkpoint(run, tmp_path / "source", stored)
+    _, _, meta = training.read_checkpoint(source)
+    cfg, init = training.prepare_init(_init_cfg(source, "init.levels=true",
+                                                "env.curriculum.guide_recover_after=3"))
+    assert cfg.init.path == str((source / "checkpoints" / f"{7:012d}").absolute())
+    assert init["step"] == 7
+    assert init["changes"] == {"env.curriculum.guide_recover_after": [0, 3]}
+    with pytest.raises(_Captured):
+        training.train(cfg, tmp_path / "fine", init=init)
+    kwargs = brax_kwargs[-1]
+    assert training.params_digest(kwargs["restore_params"]) == meta["params_digest"]
+    assert kwargs["restore_value_fn"] is True
+    wrapped = kwargs["wrap_env_fn"](kwargs["environment"], episode_length=60)
+    while not hasattr(wrapped, "initial_levels"):
+        wrapped = wrapped.env
+    got = wrapped.initial_levels
+    assert np.asarray(got.difficulty).tolist() == [2, 1, 2, 1]
+    assert np.asarray(got.streak).tolist() == [0, 0, 0, 0]  # restarted under the new rule
+
+    # Without init.levels the envs start fresh; init.value=false: a fresh critic.
+    cfg, init = training.prepare_init(_init_cfg(source, "init.value=false"))
+    assert init["levels"] is None
+    with pytest.raises(_Captured):
+        training.train(cfg, tmp_path / "fresh-value", init=init)
+    assert brax_kwargs[-1]["restore_value_fn"] is False
+    wrapped = brax_kwargs[-1]["wrap_env_fn"](brax_kwargs[-1]["environment"], episode_length=60)
+    while not hasattr(wrapped, "initial_levels"):
+        wrapped = wrapped.env
+    assert wrapped.initial_levels is None
+
+
+def test_init_from_refuses_what_does_not_fit(run: dict, tmp_path: pathlib.Path,
+                                             brax_kwargs: list[dict]) -> None:
+    """A network of other shapes, other observations, or levels this curriculum cannot hold:
+    one UsageError naming the setting, before the run directory is written."""
+    src = run["dir"]
+    for overrides, fragment in (
+            (["ppo.policy_hidden=32,32"], "changed from the source run: ppo.policy_hidden"),
+            (["init.levels=true", "ppo.num_envs=8", "ppo.batch_size=8"],
+             "4 envs' and this run has ppo.num_envs=8"),
+            (["init.levels=true", "env.curriculum.stage1=false"],
+             "stage 1 \\(terrain\\), which this config turns off"),
+            (["init.levels=true", "env.perturb.initial_magnitude=100"],
+             "perturbation magnitudes 50..50 N outside .*\\(100..1000\\)")):
+        with pytest.raises(training.UsageError, match=fragment):
+            training.prepare_init(_init_cfg(src, *overrides))
+    with pytest.raises(training.UsageError, match="cannot start from .*no such run"):
+        training.prepare_init(_init_cfg(tmp_path / "nowhere"))
+    with pytest.raises(training.UsageError, match="init.levels and init.value"):
+        training.resolve_config("flat", TINY + ["init.levels=true"], on_cpu=True)
+    # Observations of another size (no path command): refused once the env is built.
+    cfg, init = training.prepare_init(_init_cfg(src, "env.path_obs.lookahead=()"))
+    with pytest.raises(training.UsageError, match="changed from the source run: "
+                                                  "env.path_obs.lookahead"):
+        training.train(cfg, tmp_path / "blind", init=init)
+    assert not (tmp_path / "blind").exists() and not brax_kwargs
+
+
+def test_check_levels_accepts_a_fresh_batch_and_names_each_problem() -> None:
+    from mjx_biped import curriculum
+    from mjx_biped.config import EnvConfig
+
+    cfg = EnvConfig()
+    fresh = training._initial_levels(TrainConfig(), 3)
+    assert curriculum.check_levels(fresh, cfg) == []
+    bad = dict(fresh, difficulty=np.array([11, 10, 10]), stage=np.array([1, 2, 5]),
+               guide=np.array([1.0, 1.5, 0.2]), perturb=np.array([50.0, 50.0, 2000.0]))
+    problems = curriculum.check_levels(bad, cfg)
+    assert len(problems) == 4, problems
+    assert problems[0].startswith("unknown curriculum stages [5]")
+    assert "difficulties 10..11 outside 1..curriculum.max_difficulty (10)" in problems[1]
+    assert "guide levels 0.2..1.5 outside 0..1" in problems[2]
+    assert "2000 N outside" in problems[3]
+    assert curriculum.check_levels({"guide": np.ones(3)}, cfg)[0].startswith("levels lack")
+    # Stage 1 ends at max_difficulty; without stage 1 every env trains there.
+    early = dict(fresh, difficulty=np.array([1, 5, 10]), stage=np.array([1, 2, 2]))
+    assert curriculum.check_levels(early, cfg) == [
+        "1 envs past stage 1 are not at curriculum.max_difficulty (10)"]
+    no_stage1 = EnvConfig(curriculum=dataclasses.replace(cfg.curriculum, stage1=False))
+    assert "2 envs (stage 1 off) are not at" in curriculum.check_levels(
+        dict(early, stage=np.array([2, 2, 2])), no_stage1)[0]
+
+
+def test_init_from_cli(run: dict, tmp_path: pathlib.Path, capsys) -> None:
+    """train.py --init-from: with --resume it is refused; a bad path is one line, exit 2."""
+    for argv, fragment in (
+            (["--resume", "--run-dir", str(run["dir"]), "--init-from", str(run["dir"])],
+             "drop --init-from"),
+            (["--terrain", "flat", "--run-dir", str(tmp_path / "x"), "--init-from",
+              str(tmp_path / "nowhere")], "cannot start from")):
+        with pytest.raises(SystemExit) as exc:
+            training.main(argv)
+        assert exc.value.code == 2
+        err = capsys.readouterr().err.strip().splitlines()[-1]
+        assert fragment in err and "Traceback" not in err
+    assert not (tmp_path / "x").exists()
+
+
+def test_init_json_records_what_brax_started_from(run: dict, tmp_path: pathlib.Path,
+                                                  monkeypatch: pytest.MonkeyPatch) -> None:
+    """Real Brax PPO, stopped at its step-0 callback: the parameters it starts training from
+    are the checkpoint's (init.json's digest check), and init.json names the step taken and
+    the settings changed."""
+    class _Stop(Exception):
+        pass
+
+    original = training._Run._record_init
+
+    def record_then_stop(self, params):
+        original(self, params)
+        raise _Stop
+
+    monkeypatch.setattr(training._Run, "_record_init", record_then_stop)
+    monkeypatch.setattr(evaluation.Evaluator, "compile", lambda self, policy_fn: None)
+    cfg, init = training.prepare_init(_init_cfg(run["dir"], "seed=3"))
+    with pytest.raises(_Stop):
+        training.train(cfg, tmp_path / "fine", init=init, show_progress=False)
+    record = json.loads((tmp_path / "fine" / "init.json").read_text())
+    _, _, meta = training.read_checkpoint(run["dir"])
+    assert record["from"] == cfg.init.path and record["from_step"] == TIMESTEPS
+    assert record["from_params_digest"] == meta["params_digest"] == record["taken_digest"]
+    assert record["equal"] is True and record["levels"] is False and record["value"] is True
+    assert record["changes"] == {"seed": [0, 3]}
+    saved = training.load_config(tmp_path / "fine" / "config.json")
+    assert saved.init.path == cfg.init.path and saved.seed == 3
