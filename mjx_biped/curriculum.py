@@ -148,6 +148,9 @@ def check_levels(levels: dict[str, np.ndarray], cfg: EnvConfig) -> list[str]:
     if f.min() < 0 or f.max() > top + 1e-6:
         problems.append(f"guide levels {float(f.min()):.3g}..{float(f.max()):.3g} outside "
                         f"0..{top:g} (guide.initial_level, 0 without stage 2)")
+    if c.mode == "global" and any(len(np.unique(np.asarray(a))) > 1 for a in (d, f, p, stage)):
+        problems.append("curriculum.mode=global shares one set of levels, but these differ "
+                        "between envs (per-env levels)")
     p_lo = cfg.perturb.initial_magnitude
     p_hi = max(c.perturb_end, p_lo) if c.stage3 else p_lo
     if p.min() < p_lo - 1e-3 or p.max() > p_hi + 1e-3:

@@ -694,6 +694,11 @@ def test_check_levels_accepts_a_fresh_batch_and_names_each_problem() -> None:
     no_stage1 = EnvConfig(curriculum=dataclasses.replace(cfg.curriculum, stage1=False))
     assert "2 envs (stage 1 off) are not at" in curriculum.check_levels(
         dict(early, stage=np.array([2, 2, 2])), no_stage1)[0]
+    # The global mode's levels are one set for all envs.
+    shared = EnvConfig(curriculum=dataclasses.replace(cfg.curriculum, mode="global"))
+    assert curriculum.check_levels(fresh, shared) == []
+    assert "differ between envs" in curriculum.check_levels(
+        dict(fresh, difficulty=np.array([1, 2, 1])), shared)[0]
 
 
 def test_init_from_cli(run: dict, tmp_path: pathlib.Path, capsys) -> None:
