@@ -10,6 +10,8 @@
     tb/                TensorBoard event files of the same numbers
     curve.png          distance percentage and episode reward against environment steps
     resumes.jsonl      one line per resume: from which step, digest of the restored parameters
+    init.json          a run started with --init-from: the checkpoint taken, its digest, what
+                       changed from its run
 
 Reports: Brax runs `num_evals - 1` training epochs and calls `policy_params_fn` after each
 (and once before the first); each report evaluates the deterministic policy (guide off,
