@@ -25,7 +25,7 @@ In the global mode (`mode="global"`) one set of levels is shared: the batch adva
 
 from __future__ import annotations
 
-from dataclasses import fields as dataclasses_fields
+import dataclasses
 
 import jax
 import jax.numpy as jnp
@@ -119,7 +119,7 @@ def check_levels(levels: dict[str, np.ndarray], cfg: EnvConfig) -> list[str]:
     train under rules that never lead there.
     """
     c = cfg.curriculum
-    names = [f.name for f in dataclasses_fields(Levels)]
+    names = [f.name for f in dataclasses.fields(Levels)]
     missing = [n for n in names if n not in levels]
     if missing:
         return [f"levels lack {', '.join(missing)}"]
