@@ -1168,13 +1168,13 @@ class _Run:
     def _record_init(self, params: Any) -> None:
         """init.json: the checkpoint this run started from, what it took, what changed."""
         i, source = self.cfg.init, self.init
-        taken = tuple(params[:2]) if not i.value else params  # normaliser, policy (, value)
-        want = source["params"][:2] if not i.value else source["params"]
+        n = 3 if i.value else 2  # normaliser, policy (, value)
+        taken = params_digest(tuple(params[:n]))
         record = {"time": _now(), "from": source["path"], "from_step": source["step"],
                   "from_params_digest": source["meta"].get("params_digest"),
-                  "levels": i.levels, "value": i.value,
-                  "taken_digest": params_digest(taken), "equal": params_digest(taken)
-                  == params_digest(want), "changes": source["changes"]}
+                  "levels": i.levels, "value": i.value, "taken_digest": taken,
+                  "equal": taken == params_digest(tuple(source["params"][:n])),
+                  "changes": source["changes"]}
         _write_atomic(self.run.init, (json.dumps(record, indent=2) + "\n").encode())
 
     def _record_resume(self, step: int, params: Any) -> None:
