@@ -276,6 +276,13 @@ class EnvConfig:
     # were 4 walks (RESULTS.md). Small enough that the robot starts on every walkway.
     spawn_lateral: float = 0.05
     spawn_yaw: float = 0.1
+    # What the base's height is measured from, for the observation, the base reward, the
+    # guide's height target and the low-base fall: "walkway", the level the robot walks on
+    # (terrain.py: gaps bridged, hurdle bars left out), or "terrain", the heightfield under
+    # the base (the rule before the walkway existed: over a gap the guide pulled the base
+    # towards the pit floor 1 m down, over a 38 cm bar pushed it up and the base counted as
+    # fallen; RESULTS.md, "The walkway level").
+    height_from: str = "walkway"
 
     @property
     def episode_steps(self) -> int:
@@ -478,6 +485,7 @@ LEGACY_DEFAULTS: dict[str, Any] = {
     "env.termination.leg_depth": 0.0,  # before 55f1ece
     "env.spawn_lateral": 0.0,  # before 79fc2b7
     "env.spawn_yaw": 0.0,
+    "env.height_from": "terrain",  # before the walkway level
 }
 
 

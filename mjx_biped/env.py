@@ -54,6 +54,7 @@ class TerrainTables:
     """The terrain grid as device arrays the step indexes per env."""
 
     heights: jax.Array  # (NX, NY) m
+    base_ground: jax.Array  # (NX, NY) m, what the base height is measured from (height_from)
     origin: jax.Array  # (2,) world xy of heights[0, 0]
     cell: float
     levels: jax.Array  # (L,) difficulty of each grid row
@@ -119,8 +120,12 @@ class BipedEnv(Env):
         self.trajectory = jnp.asarray(
             gait.make_trajectory(cfg.gait, self.robot, cfg.sim.control_hz))
         self.nominal_height = cfg.gait.hip_height + self.robot.hip_below_base
+        heights = jnp.asarray(grid.heights, jnp.float32)
         self.tables = TerrainTables(
-            heights=jnp.asarray(grid.heights, jnp.float32),
+            heights=heights,
+            # One device array when they are the same (flat, stairs, or height_from=terrain).
+            base_ground=(heights if cfg.height_from == "terrain" or grid.walkway is grid.heights
+                         else jnp.asarray(grid.walkway, jnp.float32)),
             origin=jnp.zeros(2, jnp.float32),  # the grid puts heights[0, 0] at world (0, 0)
             cell=float(grid.cell),
             levels=jnp.asarray(grid.levels, jnp.int32),
@@ -214,7 +219,7 @@ class BipedEnv(Env):
         )
         if render:
             info = info.replace(depth=self.render(data))
-        height = qpos[2] - ground
+        height = qpos[2] - self._base_ground(spawn[:2])
         obs = self._observe(data, info, contact, height,
                             path_cmd=self._path_command(path, cum, progress, qpos[:2], spawn[2]))
         metrics = {name: jnp.float32(0.0) for name in self.metric_names()}
@@ -260,7 +265,7 @@ class BipedEnv(Env):
         pos, _, rpy = sensing.base_pose(data, r)
         lin, ang = sensing.base_velocity_world(data, r)
         _, lateral, heading = paths.project(path, cum, pos[:2])
-        ground = self._ground(pos[:2])
+        ground = self._base_ground(pos[:2])
         wrench = guide.base_wrench(cfg.guide, info.levels.guide, pos, lin, rpy, ang, heading,
                                    lateral, ground + self.nominal_height, cfg.goal_speed)
         perturb = guide.perturb_step(cfg.perturb, info.perturb, info.levels.perturb,
@@ -326,8 +331,7 @@ class BipedEnv(Env):
         pos, _, rpy = sensing.base_pose(data, r)
         lin, _ = sensing.base_velocity_world(data, r)
         progress, lateral, heading = paths.project(path, cum, pos[:2])
-        ground = self._ground(pos[:2])
-        height = pos[2] - ground
+        height = pos[2] - self._base_ground(pos[:2])
 
         # Target walk: detect the swing foot's landing, measure the step, advance the table.
         landed = gait.touchdown(info.gait, contact.reshape(2, 4), info.contact.reshape(2, 4),
@@ -432,7 +436,13 @@ class BipedEnv(Env):
         return jnp.argmin(jnp.abs(self.tables.levels - difficulty))
 
     def _ground(self, xy: jax.Array) -> jax.Array:
+        """The heightfield's surface at xy (what the soles and rays meet)."""
         return paths.ground_height(self.tables.heights, self.tables.cell, self.tables.origin, xy)
+
+    def _base_ground(self, xy: jax.Array) -> jax.Array:
+        """What the base's height is measured from at xy (EnvConfig.height_from)."""
+        return paths.ground_height(self.tables.base_ground, self.tables.cell,
+                                   self.tables.origin, xy)
 
     @staticmethod
     def metric_names() -> tuple[str, ...]:
@@ -460,6 +470,7 @@ class BipedEnv(Env):
 
 _IMPLS = ("jax", "warp")  # mjx.put_model's implementations that run batched under jax.vmap
 MAX_SPAWN_HEIGHT = 0.5  # m: a drop from higher is a fall before the first step
+HEIGHT_FROM = ("walkway", "terrain")  # EnvConfig.height_from
 
 
 def check_sim(cfg: SimConfig) -> None:
@@ -538,6 +549,9 @@ def check_config(cfg: EnvConfig) -> None:
             problems.append(str(e))
     if not (math.isfinite(cfg.goal_speed) and cfg.goal_speed >= 0):  # 0: stand in place
         problems.append(f"goal_speed must be >= 0 m/s, got {cfg.goal_speed}")
+    if cfg.height_from not in HEIGHT_FROM:
+        problems.append(f"height_from must be one of {', '.join(HEIGHT_FROM)}, got "
+                        f"{cfg.height_from!r}")
     if not 0 <= cfg.spawn_height <= MAX_SPAWN_HEIGHT:  # also rejects NaN
         problems.append(f"spawn_height must be in 0..{MAX_SPAWN_HEIGHT:g} m, got "
                         f"{cfg.spawn_height}")

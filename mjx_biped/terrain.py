@@ -11,6 +11,12 @@ Geometry (all lengths in metres, tile-local coordinates unless said "world")
 * `heights[ix, iy]` is the surface height at x = ix * CELL, y = iy * CELL (sample points are
   cell centres, so a feature covering n samples is n * CELL long: a 4 cm gap is 2 samples).
   MuJoCo's `hfield_data` is row-major with rows along y: write `heights.T`, normalised.
+* `walkway[ix, iy]` is the level of the walkway there, what the base's height is measured
+  from (observation, base reward, guide target, the low-base fall): `heights` with each gap
+  bridged (a gap's floor is not what the robot walks on) and each hurdle bar left out (nor
+  is a bar's top: the gantry keeps the base at its height above the floor, and a robot
+  stepping over a bar has not sunk). Equal to `heights` on flat and stairs; pit outside the
+  walkway, so walking off it stays a fall.
 * The walking surface base level is 0.0. Where there is nothing to stand on the height is
   `PIT_DEPTH` (-1 m): stepping there is a fall. Every kind is a walkway with pit outside it:
   - gaps, hurdles, stairs: a straight corridor `CORRIDOR_WIDTH` (1.5 m) wide along +x;
@@ -217,6 +223,7 @@ class TerrainSample:
     layout: str
     seed: int
     heights: np.ndarray  # (nx, ny) float32, m; heights[ix, iy] at origin + (ix, iy) * cell
+    walkway: np.ndarray  # (nx, ny) float32, m: heights with gaps bridged, bars left out
     cell: float  # m
     origin: tuple[float, float]  # world xy of heights[0, 0]; (0, 0) for a lone sample
     path: np.ndarray  # (P, 2) float32 centreline, tile coords, <= PATH_STEP apart; path[0] = spawn
@@ -232,6 +239,10 @@ class TerrainSample:
     def height_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Bilinear surface height at world points (x, y); PIT_DEPTH outside the tile."""
         return _bilinear(self.heights, self.cell, self.origin, x, y)
+
+    def walkway_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Bilinear walkway level at world points (x, y); PIT_DEPTH outside the tile."""
+        return _bilinear(self.walkway, self.cell, self.origin, x, y)
 
 
 def _bilinear(
@@ -315,18 +326,20 @@ def _straight_path(x0: float, x1: float, y: float) -> np.ndarray:
 
 def _walkway(
     kind: TerrainKind, difficulty: int, rng: np.random.Generator, n_art: int, shape: tuple[int, int]
-) -> tuple[np.ndarray, np.ndarray, tuple[float, float, float]]:
-    """Straight corridor kinds (gaps, hurdles, stairs, steps): heights, path, spawn."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[float, float, float]]:
+    """Straight corridor kinds (gaps, hurdles, stairs, steps): heights, walkway, path, spawn."""
     nx, ny = shape
     yc = (ny - 1) * CELL / 2 + rng.uniform(-SPAWN_JITTER, SPAWN_JITTER)
     xs = SPAWN_X + rng.uniform(-SPAWN_JITTER, SPAWN_JITTER)
     size = artifact_size(kind, difficulty)
 
     # Heights along the corridor; features overwrite it in order (stairs rewrite everything
-    # after a riser, which is how a level change carries forward).
+    # after a riser, which is how a level change carries forward). `level_profile` is the
+    # walkway level: only the stairs change it (gaps, bars and stone runs sit at base level 0).
     profile = np.full(nx, PIT_DEPTH)
     i_start = _idx(xs - BACK_MARGIN)
     profile[i_start:] = 0.0
+    level_profile = profile.copy()
     stones: list[tuple[int, int, float]] = []  # (first ix, n samples, lateral centre y)
     level = 0  # stairs: risers above base level
     c = _idx(xs + rng.uniform(*RUN_UP))
@@ -350,6 +363,7 @@ def _walkway(
             for j in range(count):
                 level += step
                 profile[c + j * tread :] = level * size
+                level_profile[c + j * tread :] = level * size
             n = count * tread
         else:  # STEPS
             count = int(rng.integers(STONES_PER_RUN[0], STONES_PER_RUN[1] + 1))
@@ -364,6 +378,7 @@ def _walkway(
         c += n
     i_end = c + _idx(RUN_OUT)
     profile[i_end:] = PIT_DEPTH
+    level_profile[i_end:] = PIT_DEPTH
 
     iy = np.arange(ny)
     iy0 = _idx(yc - CORRIDOR_WIDTH / 2)
@@ -372,9 +387,11 @@ def _walkway(
     for i0, n, y in stones:
         j0 = _idx(y - STONE_SIZE / 2)
         heights[i0 : i0 + n, j0 : j0 + _idx(STONE_SIZE)] = 0.0
+    walkway = (heights if kind is TerrainKind.STAIRS
+               else np.where(corridor[None, :], level_profile[:, None], PIT_DEPTH))
 
     path = _straight_path(xs, i_end * CELL - END_MARGIN, yc)
-    return heights, path, (xs, yc, 0.0)
+    return heights, walkway, path, (xs, yc, 0.0)
 
 
 def _flat(
@@ -473,8 +490,9 @@ def generate(
     n_art = N_ARTIFACTS[layout]
     if k is TerrainKind.FLAT:
         heights, path, spawn = _flat(d, rng, n_art, shape)
+        walkway = heights  # the path is all surface: nothing to bridge
     else:
-        heights, path, spawn = _walkway(k, d, rng, n_art, shape)
+        heights, walkway, path, spawn = _walkway(k, d, rng, n_art, shape)
 
     # Internal invariant, not user error: the tile size must hold every kind at d1..d12.
     m = _idx(EDGE_MARGIN)
@@ -483,12 +501,15 @@ def generate(
         raise RuntimeError(f"{k.value} d{d} seed {seed} does not fit TILE_SIZE[{layout!r}]")
 
     path = path.astype(np.float32)
+    same = walkway is heights  # flat, stairs: one array, so a grid of them stores one
+    heights = heights.astype(np.float32)
     return TerrainSample(
         kind=k.value,
         difficulty=d,
         layout=layout,
         seed=seed,
-        heights=heights.astype(np.float32),
+        heights=heights,
+        walkway=heights if same else walkway.astype(np.float32),
         cell=CELL,
         origin=(0.0, 0.0),
         path=path,
@@ -553,6 +574,9 @@ class TerrainGrid:
     layout: str
     cell: float  # m
     heights: np.ndarray  # (NX, NY) float32, m; world x = ix * cell, y = iy * cell
+    # (NX, NY) float32 m, the tiles' walkway levels; the very `heights` array where every
+    # tile's walkway is its heights (flat, stairs), so those grids take no extra memory.
+    walkway: np.ndarray
     tile_shape: tuple[int, int]  # (nx, ny) samples per tile
     levels: np.ndarray  # (L,) int32 difficulty of each row of tiles
     seeds: np.ndarray  # (L, V) int64 seed given to generate() for each tile
@@ -583,6 +607,10 @@ class TerrainGrid:
         """Bilinear surface height at world points (x, y); PIT_DEPTH outside the grid."""
         return _bilinear(self.heights, self.cell, (0.0, 0.0), x, y)
 
+    def walkway_at(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Bilinear walkway level at world points (x, y); PIT_DEPTH outside the grid."""
+        return _bilinear(self.walkway, self.cell, (0.0, 0.0), x, y)
+
 
 def build_grid(
     kind: str | TerrainKind,
@@ -605,6 +633,7 @@ def build_grid(
         )
     nx, ny = tile_shape(layout)
     heights = np.empty((n_levels * nx, n_variants * ny), np.float32)
+    walkway: np.ndarray | None = None  # allocated at the first tile whose walkway differs
     seeds = np.zeros((n_levels, n_variants), np.int64)
     origin = np.zeros((n_levels, n_variants, 2), np.float64)
     spawn = np.zeros((n_levels, n_variants, 3), np.float64)
@@ -615,7 +644,12 @@ def build_grid(
         for v in range(n_variants):
             seeds[li, v] = seed_for(d, v, seed)
             s = generate(k, d, int(seeds[li, v]), layout)
-            heights[li * nx : (li + 1) * nx, v * ny : (v + 1) * ny] = s.heights
+            tile = (slice(li * nx, (li + 1) * nx), slice(v * ny, (v + 1) * ny))
+            heights[tile] = s.heights
+            if walkway is None and s.walkway is not s.heights:
+                walkway = heights.copy()  # the tiles so far have walkway == heights
+            if walkway is not None:
+                walkway[tile] = s.walkway
             origin[li, v] = (li * nx * CELL, v * ny * CELL)
             spawn[li, v] = (*(np.asarray(s.spawn[:2]) + origin[li, v]), s.spawn[2])
             length[li, v] = s.path_length
@@ -638,6 +672,7 @@ def build_grid(
         layout=layout,
         cell=CELL,
         heights=heights,
+        walkway=heights if walkway is None else walkway,
         tile_shape=(nx, ny),
         levels=np.asarray(levels, np.int32),
         seeds=seeds,

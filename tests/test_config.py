@@ -116,18 +116,19 @@ def test_a_resumed_old_run_keeps_its_rules_an_evaluation_takes_todays(tmp_path) 
     data = C.to_dict(today)
     for section, key in (("termination", "leg_in_terrain"), ("termination", "leg_depth")):
         del data["env"][section][key]
-    del data["env"]["spawn_lateral"], data["env"]["spawn_yaw"]
+    del data["env"]["spawn_lateral"], data["env"]["spawn_yaw"], data["env"]["height_from"]
     old = tmp_path / "config.json"
     old.write_text(json.dumps(data))
     resumed = training.load_config(old, legacy=True)
     assert resumed.env.termination.leg_in_terrain is False
     assert resumed.env.termination.leg_depth == 0.0
     assert resumed.env.spawn_lateral == 0.0 and resumed.env.spawn_yaw == 0.0
+    assert resumed.env.height_from == "terrain" and today.env.height_from == "walkway"
     assert resumed.ppo == today.ppo and resumed.env.rewards == today.env.rewards
     assert training.load_config(old) == today
     assert set(C.LEGACY_DEFAULTS) == {"env.termination.leg_in_terrain",
                                       "env.termination.leg_depth", "env.spawn_lateral",
-                                      "env.spawn_yaw"}
+                                      "env.spawn_yaw", "env.height_from"}
     # Saved explicitly (e.g. at 55f1ece: the check off, depth 0), the file's values hold.
     data["env"]["termination"].update(leg_in_terrain=True, leg_depth=0.02)
     data["env"]["spawn_yaw"] = 0.3

@@ -551,3 +551,13 @@ def test_wrong_action_shape_raises_at_trace_time(env, start) -> None:
 def test_bad_terrain_override_raises() -> None:
     with pytest.raises(TypeError):
         mjx_biped.make_env("flat", n_level=2)  # not a TerrainConfig field
+
+
+def test_bad_height_from_is_a_one_line_error() -> None:
+    from mjx_biped.training import UsageError, resolve_config
+
+    msg = r"height_from must be one of walkway, terrain, got 'floor'"
+    with pytest.raises(UsageError, match=msg):
+        resolve_config("gaps", ["env.height_from=floor"], on_cpu=True)
+    with pytest.raises(ValueError, match=msg):
+        mjx_biped.make_env("gaps", dataclasses.replace(EnvConfig(), height_from="floor"))

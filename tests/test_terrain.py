@@ -345,6 +345,49 @@ def test_grid_matches_lone_samples(grids: dict[str, T.TerrainGrid], kind: str) -
             assert np.allclose(p_pad, p_raw) and np.allclose(l_pad, l_raw)
 
 
+@pytest.mark.parametrize("kind", ["gaps", "hurdles", "steps"])
+def test_walkway_bridges_gaps_and_leaves_out_bars(kind: str) -> None:
+    # The walkway is the corridor at base level 0 from the back margin to the run-out, gaps,
+    # bars and stone runs included; outside the corridor (and beyond its ends) it is pit.
+    for seed in SEEDS:
+        s = sample(kind, 10, seed)
+        band = corridor_band(s)
+        walk = s.walkway[:, band]
+        along = np.flatnonzero((walk > T.PIT_DEPTH).all(axis=1))
+        assert len(runs((walk > T.PIT_DEPTH).all(axis=1))) == 1  # one unbroken stretch
+        assert np.all(walk[along] == 0.0)
+        outside = np.ones(s.walkway.shape[1], bool)
+        outside[band] = False
+        assert np.all(s.walkway[:, outside] == T.PIT_DEPTH)
+        # It covers every surface sample of the heightfield, and the features differ from it.
+        surface = s.heights > T.PIT_DEPTH
+        assert np.all(s.walkway[surface] > T.PIT_DEPTH)
+        assert np.any(s.heights != s.walkway)
+        assert s.walkway.dtype == np.float32 and s.walkway.shape == s.heights.shape
+        # The path's end (the success point) lies on it.
+        end = s.path[-1]
+        assert s.walkway_at(np.array([end[0]]), np.array([end[1]]))[0] == 0.0
+
+
+@pytest.mark.parametrize("kind", ["flat", "stairs"])
+def test_walkway_is_the_heights_where_nothing_is_bridged(kind: str) -> None:
+    s = sample(kind, 10, 0)
+    assert s.walkway is s.heights  # one array, not a copy
+    g = T.build_grid(kind, 2, 2, seed=1)
+    assert g.walkway is g.heights
+
+
+def test_grid_walkway_matches_lone_samples() -> None:
+    g = T.build_grid("gaps", 2, 2, seed=5)
+    nx, ny = g.tile_shape
+    assert g.walkway is not g.heights and g.walkway.shape == g.heights.shape
+    for li, d in enumerate(g.levels):
+        for v in range(g.n_variants):
+            s = T.generate("gaps", int(d), int(g.seeds[li, v]))
+            tile = g.walkway[li * nx : (li + 1) * nx, v * ny : (v + 1) * ny]
+            assert np.array_equal(tile, s.walkway)
+
+
 def test_bad_inputs_raise() -> None:
     with pytest.raises(ValueError, match="flat, gaps, hurdles, stairs, steps"):
         T.generate("mud", 1, 0)

@@ -139,6 +139,7 @@ def stacked_grid(grids: list[terrain.TerrainGrid]) -> terrain.TerrainGrid:
     return terrain.TerrainGrid(
         kind="+".join(g.kind for g in grids), layout=grids[0].layout, cell=grids[0].cell,
         heights=np.concatenate([g.heights for g in grids], axis=0),
+        walkway=np.concatenate([g.walkway for g in grids], axis=0),
         tile_shape=grids[0].tile_shape,
         levels=np.arange(1, len(grids) + 1, dtype=np.int32),
         seeds=np.concatenate([g.seeds for g in grids]),
@@ -251,7 +252,9 @@ def hold(rest_env: BipedEnv) -> Callable[[list], dict]:
                    "done": s.done, "success": s.metrics["success"],
                    "fall": s.metrics["fall"], "fall_leg": s.metrics["fall_leg"],
                    "distance": s.metrics["distance"],
-                   "distance_frac": s.metrics["distance_frac"]}
+                   "distance_frac": s.metrics["distance_frac"],
+                   "height": s.obs["state"][:, sensing.STATE_SLICES["height"]][:, 0],
+                   "base_wrench": s.pipeline_state.xfrc_applied[:, rest_env.robot.base_body]}
             return s, rec
         return jax.lax.scan(body, state, None, length=HOLD_STEPS)[1]
     jitted = jax.jit(run)
@@ -449,6 +452,51 @@ def test_a_foot_astride_a_hurdle_bar_is_a_fall(rest_env: BipedEnv, spawns: State
     kin = jax.jit(lambda d: rest_env.leg_in_terrain(mjx.kinematics(rest_env.mjx_model, d)))
     assert bool(kin(astride.pipeline_state)) and not bool(kin(before.pipeline_state))
 
+
+
+def _first_gap(grid: terrain.TerrainGrid, row: int, v: int) -> tuple[float, float]:
+    """World x of the centre of the first gap on tile (row, v)'s centreline, and the
+    centreline's y there (gap corridors run along +x)."""
+    path = real_path(grid, row, v)
+    x = np.arange(path[0, 0] + 0.3, path[-1, 0], 0.005)  # from in front of the heels
+    y = np.interp(x, path[:, 0], path[:, 1])
+    hole = np.flatnonzero(grid.height_at(x, y) < PIT / 2)
+    run = hole[: np.argmax(np.diff(hole) > 1)] if np.any(np.diff(hole) > 1) else hole
+    return float(x[run].mean()), float(y[run[0]])
+
+
+def test_base_height_is_measured_from_the_walkway(rest_env: BipedEnv, spawns: State,
+                                                  hold: Callable) -> None:
+    # A robot put at the standing height over the middle of a 1 m gap (its soles 1 m above
+    # the pit floor) or over a 38 cm hurdle bar observes the height, and gets the guide's
+    # wrench, that it does at the same height over the corridor floor: the walkway bridges
+    # the gap and leaves out the bar (EnvConfig.height_from). Measured from the heightfield
+    # the gap would read 1 m higher and the guide pull the base towards the pit floor; the
+    # bar 38 cm lower (under termination.min_height, a fall) and push it up.
+    grid = rest_env.grid
+    gap_xy = np.array(_first_gap(grid, KINDS.index("gaps"), 0))
+    bar_xy = np.array(_first_bar(grid, KINDS.index("hurdles"), 0))
+    assert float(grid.height_at(*gap_xy)) == pytest.approx(PIT)
+    assert float(grid.height_at(*bar_xy)) == pytest.approx(terrain.artifact_size("hurdles", D))
+    cases = []
+    for kind, xy in (("gaps", gap_xy), ("hurdles", bar_xy)):
+        assert float(grid.walkway_at(*xy)) == 0.0
+        t = template(spawns, grid, kind, 0)
+        floor_xy = xy - np.array([0.8, 0.0])  # 30 cm before the gap's edge, on the floor
+        assert float(grid.height_at(*floor_xy)) == 0.0
+        cases += [placed(rest_env, t, xy, 0.0, ground=0.0),
+                  placed(rest_env, t, floor_xy, 0.0, ground=0.0)]
+    rec = hold(cases + [cases[-1]] * (BATCH - len(cases)))
+    height, wrench = rec["height"][0], rec["base_wrench"][0]  # after the first step
+    for over, floor in ((0, 1), (2, 3)):
+        assert height[over] == pytest.approx(rest_env.nominal_height, abs=5e-3)
+        assert height[over] == pytest.approx(height[floor], abs=1e-3)
+        np.testing.assert_allclose(wrench[over], wrench[floor], atol=1.0)  # N, N m
+    # The rule before the walkway, on the same grid: the base over the gap stands 1 m higher.
+    old = BipedEnv(dataclasses.replace(REST_CFG, height_from="terrain"), grid)
+    assert old.tables.base_ground is old.tables.heights
+    assert float(old._base_ground(jnp.asarray(gap_xy))) == pytest.approx(PIT)
+    assert float(rest_env._base_ground(jnp.asarray(gap_xy))) == 0.0
 
 
 def test_leg_depth_is_the_tolerance_of_the_check(rest_env: BipedEnv, spawns: State) -> None:
