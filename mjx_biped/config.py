@@ -280,8 +280,9 @@ class EnvConfig:
     # guide's height target and the low-base fall: "walkway", the level the robot walks on
     # (terrain.py: gaps bridged, hurdle bars left out), or "terrain", the heightfield under
     # the base (the rule before the walkway existed: over a gap the guide pulled the base
-    # towards the pit floor 1 m down, over a 38 cm bar pushed it up and the base counted as
-    # fallen; RESULTS.md, "The walkway level").
+    # towards the pit floor 1 m down; over a 38 cm bar it pushed the base up 38 cm, and a
+    # base at its standing height (0.91 m) there was 0.53 m above the bar, under
+    # termination.min_height, a fall; RESULTS.md, "The walkway level").
     height_from: str = "walkway"
 
     @property
