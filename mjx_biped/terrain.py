@@ -334,12 +334,10 @@ def _walkway(
     size = artifact_size(kind, difficulty)
 
     # Heights along the corridor; features overwrite it in order (stairs rewrite everything
-    # after a riser, which is how a level change carries forward). `level_profile` is the
-    # walkway level: only the stairs change it (gaps, bars and stone runs sit at base level 0).
+    # after a riser, which is how a level change carries forward).
     profile = np.full(nx, PIT_DEPTH)
     i_start = _idx(xs - BACK_MARGIN)
     profile[i_start:] = 0.0
-    level_profile = profile.copy()
     stones: list[tuple[int, int, float]] = []  # (first ix, n samples, lateral centre y)
     level = 0  # stairs: risers above base level
     c = _idx(xs + rng.uniform(*RUN_UP))
@@ -363,7 +361,6 @@ def _walkway(
             for j in range(count):
                 level += step
                 profile[c + j * tread :] = level * size
-                level_profile[c + j * tread :] = level * size
             n = count * tread
         else:  # STEPS
             count = int(rng.integers(STONES_PER_RUN[0], STONES_PER_RUN[1] + 1))
@@ -378,7 +375,6 @@ def _walkway(
         c += n
     i_end = c + _idx(RUN_OUT)
     profile[i_end:] = PIT_DEPTH
-    level_profile[i_end:] = PIT_DEPTH
 
     iy = np.arange(ny)
     iy0 = _idx(yc - CORRIDOR_WIDTH / 2)
@@ -387,8 +383,14 @@ def _walkway(
     for i0, n, y in stones:
         j0 = _idx(y - STONE_SIZE / 2)
         heights[i0 : i0 + n, j0 : j0 + _idx(STONE_SIZE)] = 0.0
-    walkway = (heights if kind is TerrainKind.STAIRS
-               else np.where(corridor[None, :], level_profile[:, None], PIT_DEPTH))
+    # The walkway: the stairs' own surface; for gaps, bars and stone runs, which all sit at
+    # base level 0, the whole corridor at 0 from behind the spawn to the end of the run-out.
+    if kind is TerrainKind.STAIRS:
+        walkway = heights
+    else:
+        along = np.zeros(nx, bool)
+        along[i_start:i_end] = True
+        walkway = np.where(along[:, None] & corridor[None, :], 0.0, PIT_DEPTH)
 
     path = _straight_path(xs, i_end * CELL - END_MARGIN, yc)
     return heights, walkway, path, (xs, yc, 0.0)
