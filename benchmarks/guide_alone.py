@@ -3,9 +3,12 @@
 Stage 2 of the curriculum lowers an env's guide level f by x0.65 per success. While the guide
 by itself still brings a zero-action robot to the path's end, those successes cost the policy
 nothing: they say how many of stage 2's advances come free, and where the policy has to take
-over. For each terrain and f, `--trials` episodes on the training layout at `--difficulty`
-(two artifacts, the training time limit, perturbations of the lowest level unless
-`--perturb`), zero actions, report the success rate and the mean percentage of the path.
+over. For each terrain and f, `--trials` episodes at `--difficulty` (perturbations of the
+lowest level unless `--perturb`), zero actions, report the success rate and the mean
+percentage of the path. `--layout train` (the default) is the world stage 2 runs on: two
+artifacts, four samples, the training time limit. `--layout eval` is eval.py's world (seven
+artifacts, `eval_variants` samples, the time limit from the longest path), so the guide alone
+can be set beside a checkpoint's `eval.py --guide F` on the same paths.
 
     python benchmarks/guide_alone.py --terrain flat stairs --guide 1 0.65 0.42 0.27 0.18 0.12
 
@@ -25,7 +28,8 @@ sys.path.insert(0, str(HERE))  # throughput.run_meta / write_rows
 
 from mjx_biped import config as config_lib  # noqa: E402
 from mjx_biped import evaluation, terrain  # noqa: E402
-from mjx_biped.config import EnvConfig  # noqa: E402
+from mjx_biped.config import EnvConfig, TrainConfig  # noqa: E402
+from mjx_biped.env import BipedEnv  # noqa: E402
 
 
 def zero_policy(action_size: int):
@@ -33,6 +37,16 @@ def zero_policy(action_size: int):
     def policy(obs: dict, key: object) -> jnp.ndarray:
         return jnp.zeros((obs["state"].shape[0], action_size))
     return policy
+
+
+def world(kind: str, difficulty: int, cfg: EnvConfig, layout: str) -> BipedEnv:
+    """The env the zero-action trials run in: stage 2's world or eval.py's (see the docstring)."""
+    if layout == "train":
+        return evaluation.make_eval_env(kind, difficulty, cfg, n_variants=4,
+                                        time_limit=cfg.termination.time_limit, layout="train")
+    defaults = TrainConfig()  # eval.py's own defaults for a run that sets none
+    return evaluation.make_eval_env(kind, difficulty, cfg, n_variants=defaults.eval_variants,
+                                    time_limit=defaults.eval_time_limit, layout="eval")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -46,6 +60,8 @@ def main(argv: list[str] | None = None) -> int:
                         default=[1.0, 0.65, 0.4225, 0.2746, 0.1785, 0.116, 0.0754])
     parser.add_argument("--perturb", type=evaluation.arg_newtons, default=None,
                         help="N (default: the training's lowest level, perturb.initial_magnitude)")
+    parser.add_argument("--layout", choices=terrain.LAYOUTS, default="train",
+                        help="train: stage 2's world (default); eval: eval.py's world")
     parser.add_argument("--trials", type=evaluation.arg_positive_int, default=32)
     parser.add_argument("--seed", type=evaluation.arg_seed, default=0)
     parser.add_argument("--json", default=None, help="write the rows here (atomically)")
@@ -60,8 +76,7 @@ def main(argv: list[str] | None = None) -> int:
     meta, rows = run_meta(), []
     print(f"{'terrain':8} {'guide':>6} {'success':>8} {'distance %':>10} {'leg falls':>9}")
     for kind in args.terrain:
-        env = evaluation.make_eval_env(kind, args.difficulty, cfg, n_variants=4,
-                                       time_limit=cfg.termination.time_limit, layout="train")
+        env = world(kind, args.difficulty, cfg, args.layout)
         for f in args.guide:
             result = evaluation.evaluate(zero_policy(env.action_size), env, trials=args.trials,
                                          difficulty=args.difficulty, perturb=perturb,

@@ -1,9 +1,12 @@
-"""benchmarks/guide_alone.py: bad input is a one-line usage error (exit 2), nothing written."""
+"""benchmarks/guide_alone.py: bad input is a one-line usage error (exit 2), nothing written;
+its two layouts are stage 2's world and eval.py's."""
 
 from __future__ import annotations
 
 import pathlib
+import sys
 
+import numpy as np
 import pytest
 
 from conftest import assert_benchmark_usage_error, first_as_script
@@ -13,6 +16,7 @@ BAD_INPUT = [
     (["termination.nope=1"], ["TerminationConfig has"]),
     (["--terrain", "moon"], ["--terrain", "invalid choice"]),
     (["--guide", "1.5"], ["--guide", "0..1"]),
+    (["--layout", "moon"], ["--layout", "invalid choice"]),
 ]
 
 
@@ -23,3 +27,30 @@ def test_bad_input_is_one_line_and_writes_nothing(args: list[str], words: list[s
     out = tmp_path / "rows.json"
     assert_benchmark_usage_error("guide_alone.py", ["--json", str(out), *args], words, [out],
                                  None if as_script else capsys)
+
+
+def test_layouts_are_stage2s_world_and_evals_world() -> None:
+    """--layout train is the world stage 2 runs on; --layout eval is eval.py's, so the guide
+    alone can stand beside a checkpoint's guided evaluation on the same paths."""
+    benchmarks = str(pathlib.Path(__file__).resolve().parent.parent / "benchmarks")
+    if benchmarks not in sys.path:  # the script imports its siblings from there
+        sys.path.insert(0, benchmarks)
+    import guide_alone
+
+    from mjx_biped import evaluation
+    from mjx_biped.config import EnvConfig, TrainConfig
+
+    cfg = EnvConfig()
+    train = guide_alone.world("steps", 5, cfg, "train")
+    ev = guide_alone.world("steps", 5, cfg, "eval")
+    reference = evaluation.make_eval_env("steps", 5, cfg, n_variants=TrainConfig().eval_variants)
+    assert train.cfg.terrain.layout == "train" and ev.cfg.terrain.layout == "eval"
+    assert train.cfg.termination.time_limit == cfg.termination.time_limit
+    assert train.cfg.terrain.n_variants == 4
+    # eval.py's world: its samples, its time limit from the longest path, the same paths.
+    assert ev.cfg.terrain.n_variants == TrainConfig().eval_variants == 16
+    assert ev.cfg.termination.time_limit == reference.cfg.termination.time_limit
+    assert ev.cfg.termination.time_limit > cfg.termination.time_limit
+    np.testing.assert_array_equal(np.asarray(ev.tables.path_length),
+                                  np.asarray(reference.tables.path_length))
+    assert float(np.max(ev.tables.path_length)) > float(np.max(train.tables.path_length))
