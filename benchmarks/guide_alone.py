@@ -7,8 +7,11 @@ over. For each terrain and f, `--trials` episodes at `--difficulty` (perturbatio
 lowest level unless `--perturb`), zero actions, report the success rate and the mean
 percentage of the path. `--layout train` (the default) is the world stage 2 runs on: two
 artifacts, four samples, the training time limit. `--layout eval` is eval.py's world (seven
-artifacts, `eval_variants` samples, the time limit from the longest path), so the guide alone
-can be set beside a checkpoint's `eval.py --guide F` on the same paths.
+artifacts, the time limit from the longest path), so the guide alone can be set beside a
+checkpoint's `eval.py --guide F` on the same paths: give `--variants` the run's
+`eval_variants` (train.py's CPU configuration uses 4; the default here is 16, TrainConfig's).
+A sample's terrain depends on its index, not on how many there are, so the first N are the
+same paths in both.
 
     python benchmarks/guide_alone.py --terrain flat stairs --guide 1 0.65 0.42 0.27 0.18 0.12
 
@@ -39,13 +42,18 @@ def zero_policy(action_size: int):
     return policy
 
 
-def world(kind: str, difficulty: int, cfg: EnvConfig, layout: str) -> BipedEnv:
-    """The env the zero-action trials run in: stage 2's world or eval.py's (see the docstring)."""
+def world(kind: str, difficulty: int, cfg: EnvConfig, layout: str,
+          variants: int | None = None) -> BipedEnv:
+    """The env the zero-action trials run in: stage 2's world or eval.py's (see the docstring).
+
+    `variants`: terrain samples (default 4 on the training layout, as the curriculum's grid
+    rows are few; TrainConfig's eval_variants on the evaluation layout)."""
     if layout == "train":
-        return evaluation.make_eval_env(kind, difficulty, cfg, n_variants=4,
+        return evaluation.make_eval_env(kind, difficulty, cfg, n_variants=variants or 4,
                                         time_limit=cfg.termination.time_limit, layout="train")
     defaults = TrainConfig()  # eval.py's own defaults for a run that sets none
-    return evaluation.make_eval_env(kind, difficulty, cfg, n_variants=defaults.eval_variants,
+    return evaluation.make_eval_env(kind, difficulty, cfg,
+                                    n_variants=variants or defaults.eval_variants,
                                     time_limit=defaults.eval_time_limit, layout="eval")
 
 
@@ -62,6 +70,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="N (default: the training's lowest level, perturb.initial_magnitude)")
     parser.add_argument("--layout", choices=terrain.LAYOUTS, default="train",
                         help="train: stage 2's world (default); eval: eval.py's world")
+    parser.add_argument("--variants", type=evaluation.arg_positive_int, default=None,
+                        metavar="N", help="terrain samples (default 4 on train, 16 on eval)")
     parser.add_argument("--trials", type=evaluation.arg_positive_int, default=32)
     parser.add_argument("--seed", type=evaluation.arg_seed, default=0)
     parser.add_argument("--json", default=None, help="write the rows here (atomically)")
@@ -76,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     meta, rows = run_meta(), []
     print(f"{'terrain':8} {'guide':>6} {'success':>8} {'distance %':>10} {'leg falls':>9}")
     for kind in args.terrain:
-        env = world(kind, args.difficulty, cfg, args.layout)
+        env = world(kind, args.difficulty, cfg, args.layout, args.variants)
         for f in args.guide:
             result = evaluation.evaluate(zero_policy(env.action_size), env, trials=args.trials,
                                          difficulty=args.difficulty, perturb=perturb,

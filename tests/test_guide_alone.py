@@ -17,6 +17,7 @@ BAD_INPUT = [
     (["--terrain", "moon"], ["--terrain", "invalid choice"]),
     (["--guide", "1.5"], ["--guide", "0..1"]),
     (["--layout", "moon"], ["--layout", "invalid choice"]),
+    (["--variants", "0"], ["--variants"]),
 ]
 
 
@@ -54,3 +55,10 @@ def test_layouts_are_stage2s_world_and_evals_world() -> None:
     np.testing.assert_array_equal(np.asarray(ev.tables.path_length),
                                   np.asarray(reference.tables.path_length))
     assert float(np.max(ev.tables.path_length)) > float(np.max(train.tables.path_length))
+    # --variants N: the first N of eval.py's samples, as `eval.py --variants N` builds them.
+    few = guide_alone.world("steps", 5, cfg, "eval", variants=4)
+    few_ref = evaluation.make_eval_env("steps", 5, cfg, n_variants=4)
+    assert few.cfg.terrain.n_variants == 4
+    assert few.cfg.termination.time_limit == few_ref.cfg.termination.time_limit
+    np.testing.assert_array_equal(np.asarray(few.tables.path_length)[:, :4],
+                                  np.asarray(ev.tables.path_length)[:, :4])
