@@ -3,11 +3,11 @@
 Stage 2 of the curriculum lowers an env's guide level f by x0.65 per success. While the guide
 by itself still brings a zero-action robot to the path's end, those successes cost the policy
 nothing: they say how many of stage 2's advances come free, and where the policy has to take
-over. For each terrain and f, `--trials` episodes at `--difficulty` (perturbations of the
-lowest level unless `--perturb`), zero actions, report the success rate and the mean
-percentage of the path. `--layout train` (the default) is the world stage 2 runs on: two
-artifacts, four samples, the training time limit. `--layout eval` is eval.py's world (seven
-artifacts, the time limit from the longest path), so the guide alone can be set beside a
+over. For each terrain and f, `--trials` episodes at `--difficulty`, zero actions, report
+the success rate and the mean percentage of the path. `--layout train` (the default) is the
+world stage 2 runs on: two artifacts, four samples, the training time limit, pushes of the
+lowest perturbation level. `--layout eval` is eval.py's world (seven artifacts, the time
+limit from the longest path, no pushes), so the guide alone can be set beside a
 checkpoint's `eval.py --guide F` on the same paths: give `--variants` the run's
 `eval_variants` (train.py's CPU configuration uses 4; the default here is 16, TrainConfig's).
 A sample's terrain depends on its index, not on how many there are, so the first N are the
@@ -57,6 +57,11 @@ def world(kind: str, difficulty: int, cfg: EnvConfig, layout: str,
                                     time_limit=defaults.eval_time_limit, layout="eval")
 
 
+def default_perturb(cfg: EnvConfig, layout: str) -> float:
+    """Push magnitude when --perturb is not given: training's lowest level, or eval.py's 0."""
+    return cfg.perturb.initial_magnitude if layout == "train" else 0.0
+
+
 def main(argv: list[str] | None = None) -> int:
     from throughput import run_meta, write_rows
 
@@ -67,7 +72,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--guide", type=evaluation.arg_guide_level, nargs="+",
                         default=[1.0, 0.65, 0.4225, 0.2746, 0.1785, 0.116, 0.0754])
     parser.add_argument("--perturb", type=evaluation.arg_newtons, default=None,
-                        help="N (default: the training's lowest level, perturb.initial_magnitude)")
+                        help="N (default: on train the training's lowest level, "
+                             "perturb.initial_magnitude; on eval 0, as eval.py)")
     parser.add_argument("--layout", choices=terrain.LAYOUTS, default="train",
                         help="train: stage 2's world (default); eval: eval.py's world")
     parser.add_argument("--variants", type=evaluation.arg_positive_int, default=None,
@@ -82,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg = config_lib.with_overrides(EnvConfig(), args.overrides)
     except ValueError as e:
         parser.error(str(e))
-    perturb = cfg.perturb.initial_magnitude if args.perturb is None else args.perturb
+    perturb = default_perturb(cfg, args.layout) if args.perturb is None else args.perturb
     meta, rows = run_meta(), []
     print(f"{'terrain':8} {'guide':>6} {'success':>8} {'distance %':>10} {'leg falls':>9}")
     for kind in args.terrain:

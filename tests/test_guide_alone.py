@@ -62,3 +62,6 @@ def test_layouts_are_stage2s_world_and_evals_world() -> None:
     assert few.cfg.termination.time_limit == few_ref.cfg.termination.time_limit
     np.testing.assert_array_equal(np.asarray(few.tables.path_length)[:, :4],
                                   np.asarray(ev.tables.path_length)[:, :4])
+    # Pushes: training's lowest level on stage 2's world, none (eval.py's default) on eval's.
+    assert guide_alone.default_perturb(cfg, "train") == cfg.perturb.initial_magnitude > 0
+    assert guide_alone.default_perturb(cfg, "eval") == 0.0
