@@ -77,7 +77,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--layout", choices=terrain.LAYOUTS, default="train",
                         help="train: stage 2's world (default); eval: eval.py's world")
     parser.add_argument("--variants", type=evaluation.arg_positive_int, default=None,
-                        metavar="N", help="terrain samples (default 4 on train, 16 on eval)")
+                        metavar="N", help="terrain samples (default 4 on train, "
+                                          f"{TrainConfig().eval_variants} on eval)")
     parser.add_argument("--trials", type=evaluation.arg_positive_int, default=32)
     parser.add_argument("--seed", type=evaluation.arg_seed, default=0)
     parser.add_argument("--json", default=None, help="write the rows here (atomically)")
