@@ -267,6 +267,14 @@ class EnvConfig:
     curriculum: CurriculumConfig = field(default_factory=CurriculumConfig)
     depth: DepthConfig = field(default_factory=DepthConfig)
     path_obs: PathObsConfig = field(default_factory=PathObsConfig)
+    # Not in the paper (False: its networks): an asymmetric critic. The value network reads
+    # obs["privileged_state"], the policy's state with the env's curriculum levels appended
+    # (curriculum.level_features: guide f, d / max_difficulty, p / perturb_end), which the
+    # policy never sees. In stage 2 the envs hold different f, and f sets how far a walk
+    # gets, so a critic blind to it mixes strongly and weakly guided returns in one value.
+    # The levels reach the value MLP unnormalised (networks.py): f stays 1 through stage 1,
+    # and a running std learnt from a constant would blow up its first cut.
+    critic_levels: bool = False
     goal_speed: float = 1.0  # m/s along the path (goal reward and guide target)
     spawn_height: float = 0.0  # m above the nominal pose's sole-on-ground height at respawn
     # Each episode starts off its tile's spawn pose by U(-a, a) sideways (m) and in yaw (rad).

@@ -170,6 +170,21 @@ def _first_stage(c: CurriculumConfig) -> CurriculumStage:
     return CurriculumStage.DONE
 
 
+# The curriculum levels the asymmetric critic sees (EnvConfig.critic_levels), in order.
+LEVEL_FEATURES = ("guide", "difficulty", "perturb")
+
+
+def level_features(levels: Levels, cfg: EnvConfig) -> jax.Array:
+    """An env's levels as numbers of order one (LEVEL_FEATURES): guide f as it is, the
+    difficulty over max_difficulty and the perturbation over perturb_end (N; 1 N if less)."""
+    c = cfg.curriculum
+    return jnp.stack([
+        jnp.asarray(levels.guide, jnp.float32),
+        jnp.asarray(levels.difficulty, jnp.float32) / c.max_difficulty,
+        jnp.asarray(levels.perturb, jnp.float32) / max(c.perturb_end, 1.0),
+    ])
+
+
 def initial_levels(cfg: EnvConfig) -> Levels:
     """The levels a fresh env starts at (disabled stages start at their end values)."""
     c = cfg.curriculum

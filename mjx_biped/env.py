@@ -29,6 +29,8 @@ from mjx_biped.robot import TERRAIN_GEOM, TERRAIN_HFIELD, Robot, model_dir, reso
 
 OBS_STATE = "state"
 OBS_DEPTH = "pixels/depth"  # Brax's vision PPO keeps "pixels/" keys out of normalisation
+# The critic's own input (EnvConfig.critic_levels): obs["state"] + the curriculum levels.
+OBS_PRIVILEGED = "privileged_state"
 
 
 @struct.dataclass
@@ -416,9 +418,13 @@ class BipedEnv(Env):
                                  gait.swing_indicators(info.gait))
         if path_cmd is not None:  # after the 51 numbers, so STATE_SLICES still hold
             rs = jnp.concatenate([rs, path_cmd])
+        obs = {OBS_STATE: rs}
+        if self.cfg.critic_levels:  # last, so the critic's MLP finds them at the end
+            obs[OBS_PRIVILEGED] = jnp.concatenate(
+                [rs, curriculum.level_features(info.levels, self.cfg)])
         if self.cfg.depth.enabled:
-            return {OBS_STATE: rs, OBS_DEPTH: info.depth}
-        return {OBS_STATE: rs}
+            obs[OBS_DEPTH] = info.depth
+        return obs
 
     def leg_in_terrain(self, data: mjx.Data) -> jax.Array:
         """True when a leg probe point (a thigh, shank or foot box axis) is more than

@@ -7,6 +7,11 @@ by a later issue) are not normalised: when any is present, each goes through a s
 normalised state before the MLP. With no pixel keys the networks are exactly Brax's
 `make_ppo_networks` on "state".
 
+An asymmetric critic (`env.critic_levels`): when the observation has a "privileged_state"
+key (the state with the curriculum levels appended), the value network reads it in place
+of "state"; the policy never does. Its state part is normalised as "state" is, its last
+`len(curriculum.LEVEL_FEATURES)` numbers (already of order one) are passed through raw.
+
 `network_factory(ppo_cfg)` gives the `network_factory` argument of `ppo.train`; the same
 factory rebuilds the networks from a checkpoint's observation shapes (`load_policy`).
 
@@ -32,6 +37,7 @@ from brax.training.agents.ppo import networks as ppo_networks
 from mjx_biped.config import CNNConfig, PPOConfig
 
 STATE_KEY = "state"
+PRIVILEGED_KEY = "privileged_state"  # env.OBS_PRIVILEGED: the critic's state
 PIXEL_PREFIX = "pixels/"
 
 # How the CNN's last feature map becomes the MLP's input (ppo.cnn.pool; Brax's names).
@@ -90,6 +96,27 @@ def check_cnn(cnn: CNNConfig) -> CNNConfig:
     if cnn.pool not in CNN_POOLS:
         raise ValueError(f"unknown ppo.cnn.pool {cnn.pool!r}; valid: {', '.join(CNN_POOLS)}")
     return cnn
+
+
+def _raw_tail(preprocess: types.PreprocessObservationFn, n_raw: int
+              ) -> types.PreprocessObservationFn:
+    """`preprocess` (the normaliser) for all but the last `n_raw` numbers, which pass raw.
+
+    For the critic's levels: guide f is 1 in every env through stage 1, so a running std
+    learnt from it is near 0 and its first cut would reach the MLP as tens of stds.
+    """
+
+    def apply(obs: jax.Array, processor_params: Any) -> jax.Array:
+        normalised = preprocess(obs, processor_params)
+        return jnp.concatenate(
+            [normalised[..., :-n_raw], obs[..., -n_raw:].astype(normalised.dtype)], axis=-1)
+
+    return apply
+
+
+def value_obs_key(observation_size: Mapping[str, Any]) -> str:
+    """The key the value network reads: the privileged state when the env gives one."""
+    return PRIVILEGED_KEY if PRIVILEGED_KEY in observation_size else STATE_KEY
 
 
 def _cast_floats(tree: Any, dtype: jnp.dtype) -> Any:
@@ -171,6 +198,12 @@ def _make_float32_networks(
 ) -> ppo_networks.PPONetworks:
     """Brax's MLP (state only) or vision (CNN on pixels + MLP) PPO networks."""
     pixels = pixel_keys(observation_size)
+    value_key = value_obs_key(observation_size)
+    value_preprocess = preprocess_observations_fn
+    if value_key == PRIVILEGED_KEY:
+        from mjx_biped.curriculum import LEVEL_FEATURES
+
+        value_preprocess = _raw_tail(preprocess_observations_fn, len(LEVEL_FEATURES))
     # Brax's tanh-Gaussian with its std (softplus of the policy's output + 0.001) multiplied
     # by action_std_scale: the policy's output layout (loc, scale) is the same for any scale.
     dist = distribution.NormalTanhDistribution(event_size=action_size,
@@ -185,20 +218,26 @@ def _make_float32_networks(
             policy_obs_key=STATE_KEY,
             value_obs_key=STATE_KEY,
         )
+        value = nets.value_network
+        if value_key != STATE_KEY:  # as make_ppo_networks builds it, on the other key
+            value = brax_networks.make_value_network(
+                observation_size, preprocess_observations_fn=value_preprocess,
+                hidden_layer_sizes=tuple(value_hidden), activation=act, obs_key=value_key,
+                kernel_init=jax.nn.initializers.lecun_uniform())
         return ppo_networks.PPONetworks(policy_network=nets.policy_network,
-                                        value_network=nets.value_network,
+                                        value_network=value,
                                         parametric_action_distribution=dist)
     # The CNN slot: Brax's vision networks normalise only `state_obs_key` and feed every
     # "pixels/" key through its own CNN; other non-pixel keys are ignored.
     cnn = dict(cnn_output_channels=tuple(cnn.channels), cnn_kernel_size=tuple(cnn.kernels),
                cnn_stride=tuple(cnn.strides), cnn_global_pool=cnn.pool)
-    size = {k: tuple(observation_size[k]) for k in (STATE_KEY, *pixels)}
+    size = {k: tuple(observation_size[k]) for k in dict.fromkeys((STATE_KEY, value_key, *pixels))}
     policy = brax_networks.make_policy_network_vision(
         size, dist.param_size, preprocess_observations_fn=preprocess_observations_fn,
         hidden_layer_sizes=list(policy_hidden), activation=act, state_obs_key=STATE_KEY, **cnn)
     value = brax_networks.make_value_network_vision(
-        size, preprocess_observations_fn=preprocess_observations_fn,
-        hidden_layer_sizes=list(value_hidden), activation=act, state_obs_key=STATE_KEY, **cnn)
+        size, preprocess_observations_fn=value_preprocess,
+        hidden_layer_sizes=list(value_hidden), activation=act, state_obs_key=value_key, **cnn)
     return ppo_networks.PPONetworks(policy_network=policy, value_network=value,
                                     parametric_action_distribution=dist)
 

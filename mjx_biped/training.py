@@ -861,8 +861,8 @@ def prepare_run(run_dir: pathlib.Path, cfg: TrainConfig | None, resume: bool,
 
 # Settings that change the networks' inputs or parameter shapes: named when a checkpoint's
 # parameters do not fit a run that starts from it.
-_NETWORK_KEYS = ("env.depth.", "env.path_obs.", "ppo.policy_hidden", "ppo.value_hidden",
-                 "ppo.cnn.", "ppo.normalize_observations")
+_NETWORK_KEYS = ("env.depth.", "env.path_obs.", "env.critic_levels", "ppo.policy_hidden",
+                 "ppo.value_hidden", "ppo.cnn.", "ppo.normalize_observations")
 
 
 def prepare_init(cfg: TrainConfig) -> tuple[TrainConfig, dict | None]:

@@ -669,6 +669,12 @@ def test_init_from_refuses_what_does_not_fit(run: dict, tmp_path: pathlib.Path,
                                                   "env.path_obs.lookahead"):
         training.train(cfg, tmp_path / "blind", init=init)
     assert not (tmp_path / "blind").exists() and not brax_kwargs
+    # The asymmetric critic's wider observation, likewise.
+    cfg, init = training.prepare_init(_init_cfg(src, "env.critic_levels=true"))
+    with pytest.raises(training.UsageError, match="changed from the source run: "
+                                                  "env.critic_levels"):
+        training.train(cfg, tmp_path / "critic", init=init)
+    assert not (tmp_path / "critic").exists() and not brax_kwargs
 
 
 def test_check_levels_accepts_a_fresh_batch_and_names_each_problem() -> None:
