@@ -966,7 +966,8 @@ def _check_init_fits(init: dict, obs_size: dict, action_size: int) -> None:
     networks were trained on (the parameter shapes were checked by prepare_init)."""
     theirs = {k: tuple(v) for k, v in init["meta"]["observation_size"].items()}
     if theirs != obs_size or int(init["meta"]["action_size"]) != action_size:
-        env = [k for k in init["changes"] if k.startswith(("env.depth.", "env.path_obs."))]
+        env = [k for k in init["changes"] if k.startswith(("env.depth.", "env.path_obs.",
+                                                             "env.critic_levels"))]
         raise UsageError(
             f"cannot start from {init['path']}: its networks observe {theirs} "
             f"({init['meta']['action_size']} actions), this run's env gives {obs_size} "
