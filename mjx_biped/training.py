@@ -961,10 +961,23 @@ def over_budget(elapsed_s: float, next_epoch_s: float, budget_s: float) -> bool:
     return budget_s > 0 and elapsed_s + next_epoch_s > budget_s
 
 
-def _check_init_fits(init: dict, obs_size: dict, action_size: int) -> None:
-    """UsageError unless the env's observations and actions are those the checkpoint's
-    networks were trained on (the parameter shapes were checked by prepare_init)."""
+def _check_init_fits(init: dict, obs_size: dict, action_size: int, take_value: bool) -> dict:
+    """The init unchanged if the env's observations and actions are those the checkpoint's
+    networks were trained on (the parameter shapes were checked by prepare_init), else a
+    UsageError; but a checkpoint without the critic's levels (env.critic_levels) fits a run
+    with them that takes a fresh value network (init.value=false): its normaliser is widened
+    to the privileged state (`_widen_normaliser`)."""
     theirs = {k: tuple(v) for k, v in init["meta"]["observation_size"].items()}
+    key = networks.PRIVILEGED_KEY
+    if (key in obs_size and key not in theirs and int(init["meta"]["action_size"]) == action_size
+            and {k: v for k, v in obs_size.items() if k != key} == theirs):
+        if take_value:
+            raise UsageError(f"cannot start from {init['path']}: its value network does not "
+                             "see the curriculum levels that env.critic_levels gives it; add "
+                             "init.value=false to start a fresh critic on them")
+        norm, policy, value = init["params"]
+        return dict(init, params=(_widen_normaliser(norm, obs_size[key][-1]), policy, value),
+                    widened=f"normaliser {networks.STATE_KEY!r} -> {key!r}")
     if theirs != obs_size or int(init["meta"]["action_size"]) != action_size:
         env = [k for k in init["changes"] if k.startswith(("env.depth.", "env.path_obs.",
                                                              "env.critic_levels"))]
@@ -973,6 +986,23 @@ def _check_init_fits(init: dict, obs_size: dict, action_size: int) -> None:
             f"({init['meta']['action_size']} actions), this run's env gives {obs_size} "
             f"({action_size})" + (f"; changed from the source run: {', '.join(env)}" if env
                                  else ""))
+    return init
+
+
+def _widen_normaliser(norm: Any, width: int) -> Any:
+    """Brax's running statistics with a privileged-state entry of `width` numbers: the
+    state's statistics for the state part (the critic reads it as the policy does) and
+    mean 0, std 1 for the level tail, which the value network reads raw anyway."""
+    k_state, k_priv = networks.STATE_KEY, networks.PRIVILEGED_KEY
+    tail = width - int(np.shape(norm.mean[k_state])[-1])
+
+    def widen(tree: dict, fill: float) -> dict:
+        x = jnp.asarray(tree[k_state])
+        return {**tree, k_priv: jnp.concatenate([x, jnp.full((tail,), fill, x.dtype)])}
+
+    return norm.replace(mean=widen(norm.mean, 0.0),
+                        summed_variance=widen(norm.summed_variance, 0.0),
+                        std=widen(norm.std, 1.0))
 
 
 class _TimeBudgetReached(Exception):
@@ -1009,7 +1039,8 @@ class _Run:
         self.env = make_env(cfg.env.terrain.kind, cfg.env)
         self.obs_size = {k: tuple(v) for k, v in self.env.observation_size.items()}
         if self.init is not None:  # before anything is written
-            _check_init_fits(self.init, self.obs_size, self.env.action_size)
+            self.init = _check_init_fits(self.init, self.obs_size, self.env.action_size,
+                                         cfg.init.value)
         self.pool = ThreadPoolExecutor(max_workers=1)
         self.progress = Progress(self.plan.total, self.offset, cfg.env.terrain.kind,
                                  enabled=show_progress and self.lead)
@@ -1176,6 +1207,8 @@ class _Run:
                   "levels": i.levels, "value": i.value, "taken_digest": taken,
                   "equal": taken == params_digest(tuple(source["params"][:n])),
                   "changes": source["changes"]}
+        if "widened" in source:  # the checkpoint's normaliser, widened for the critic
+            record["widened"] = source["widened"]
         _write_atomic(self.run.init, (json.dumps(record, indent=2) + "\n").encode())
 
     def _record_resume(self, step: int, params: Any) -> None:

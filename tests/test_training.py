@@ -669,12 +669,45 @@ def test_init_from_refuses_what_does_not_fit(run: dict, tmp_path: pathlib.Path,
                                                   "env.path_obs.lookahead"):
         training.train(cfg, tmp_path / "blind", init=init)
     assert not (tmp_path / "blind").exists() and not brax_kwargs
-    # The asymmetric critic's wider observation, likewise.
+    # The asymmetric critic's wider observation, with the old critic: a fresh one is needed.
     cfg, init = training.prepare_init(_init_cfg(src, "env.critic_levels=true"))
-    with pytest.raises(training.UsageError, match="changed from the source run: "
-                                                  "env.critic_levels"):
+    with pytest.raises(training.UsageError, match="add init.value=false to start a fresh "
+                                                  "critic"):
         training.train(cfg, tmp_path / "critic", init=init)
     assert not (tmp_path / "critic").exists() and not brax_kwargs
+    # Another observation change beside it is still refused, naming both.
+    cfg, init = training.prepare_init(_init_cfg(src, "env.critic_levels=true", "init.value=false",
+                                                "env.path_obs.lookahead=()"))
+    with pytest.raises(training.UsageError, match="changed from the source run: "
+                                                  "env.critic_levels, env.path_obs.lookahead"):
+        training.train(cfg, tmp_path / "critic", init=init)
+    assert not (tmp_path / "critic").exists() and not brax_kwargs
+
+
+def test_init_from_widens_the_normaliser_for_a_fresh_critic(
+        run: dict, tmp_path: pathlib.Path, brax_kwargs: list[dict]) -> None:
+    """A checkpoint without env.critic_levels, into a run with it and init.value=false: Brax
+    gets the checkpoint's policy and its normaliser with a privileged-state entry (the
+    state's statistics, then mean 0 / std 1 for the levels), shaped as a fresh run's."""
+    src = run["dir"]
+    cfg, init = training.prepare_init(_init_cfg(src, "env.critic_levels=true", "init.value=false"))
+    with pytest.raises(_Captured):
+        training.train(cfg, tmp_path / "critic", init=init)
+    norm, policy, _ = brax_kwargs[-1]["restore_params"]
+    assert brax_kwargs[-1]["restore_value_fn"] is False
+    src_norm, src_policy, _ = init["params"]
+    assert training.params_digest(policy) == training.params_digest(src_policy)
+    state, priv = networks.STATE_KEY, networks.PRIVILEGED_KEY
+    width = len(np.asarray(src_norm.mean[state]))
+    for field, fill in (("mean", 0.0), ("summed_variance", 0.0), ("std", 1.0)):
+        got = {k: np.asarray(v) for k, v in getattr(norm, field).items()}
+        np.testing.assert_array_equal(got[state], np.asarray(getattr(src_norm, field)[state]))
+        np.testing.assert_array_equal(got[priv][:width], got[state])
+        np.testing.assert_array_equal(got[priv][width:], np.full(3, fill, np.float32))
+    sizes = {state: (width,), priv: (width + 3,)}
+    fresh = training._params_template(cfg, sizes, 12)[0]
+    shapes = lambda t: jax.tree_util.tree_map(np.shape, t)  # noqa: E731
+    assert shapes(norm) == shapes(fresh)
 
 
 def test_check_levels_accepts_a_fresh_batch_and_names_each_problem() -> None:
