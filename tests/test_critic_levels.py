@@ -4,7 +4,8 @@ The env's wiring first (obs["privileged_state"] is the policy's state with the l
 appended, at reset and after steps, and absent by default), then the networks (the value
 reads the privileged key with its level tail raw, the policy never reads it), then the
 checkpoint template a run saves and loads with. (test_training.py: a run started from a
-checkpoint without it is refused, naming the setting.)
+checkpoint without it needs init.value=false, and then gets the checkpoint's policy and a
+widened normaliser.)
 """
 
 from __future__ import annotations
