@@ -1234,6 +1234,9 @@ class _Run:
                  + (f"resuming at step {self.offset:,}, {remaining} reports to go"
                     if self.checkpoint else "new run" + (
                         f" from {self.init['path']}" if self.init else "")))
+        if remaining > 0:  # on a CPU the first epoch can take most of an hour: not a hang
+            self.say(f"the next report (step 0's evaluation with it) comes when the first "
+                     f"epoch of {plan.steps_per_epoch:,} steps ends")
         _brax_compat()
         try:
             if remaining > 0:
