@@ -35,6 +35,7 @@ from brax.training import networks as brax_networks
 from brax.training.agents.ppo import networks as ppo_networks
 
 from mjx_biped.config import CNNConfig, PPOConfig
+from mjx_biped.curriculum import LEVEL_FEATURES
 
 STATE_KEY = "state"
 PRIVILEGED_KEY = "privileged_state"  # env.OBS_PRIVILEGED: the critic's state
@@ -201,8 +202,6 @@ def _make_float32_networks(
     value_key = value_obs_key(observation_size)
     value_preprocess = preprocess_observations_fn
     if value_key == PRIVILEGED_KEY:
-        from mjx_biped.curriculum import LEVEL_FEATURES
-
         value_preprocess = _raw_tail(preprocess_observations_fn, len(LEVEL_FEATURES))
     # Brax's tanh-Gaussian with its std (softplus of the policy's output + 0.001) multiplied
     # by action_std_scale: the policy's output layout (loc, scale) is the same for any scale.

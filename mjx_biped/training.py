@@ -1235,8 +1235,8 @@ class _Run:
                     if self.checkpoint else "new run" + (
                         f" from {self.init['path']}" if self.init else "")))
         if remaining > 0:  # on a CPU the first epoch can take most of an hour: not a hang
-            self.say(f"the next report (step 0's evaluation with it) comes when the first "
-                     f"epoch of {plan.steps_per_epoch:,} steps ends")
+            self.say(f"the next report{'' if self.checkpoint else ' (step 0 evaluation with it)'}"
+                     f" comes when the first epoch of {plan.steps_per_epoch:,} steps ends")
         _brax_compat()
         try:
             if remaining > 0:
