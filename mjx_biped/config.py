@@ -98,6 +98,11 @@ class GuideConfig:
     joint_kd: float = 5.0  # N m s/rad
     on_base: bool = True  # apply the base wrench
     on_joints: bool = True  # apply the joint PD ("guide on base only" sets False)
+    # Not in the paper (0 = no cap, its PD): the most the gantry may lift, as a fraction of
+    # the robot's weight (N / N), whatever f. Stage-2 policies on gaps hang 34-55% of their
+    # weight on it, a flat walker that walks unguided 2-4% (guide.effort, RESULTS.md): a
+    # capped lift leaves the guide's balance and progress help but not the weight.
+    max_lift: float = 0.0
     initial_level: float = 1.0  # f at the start (1 = full gains)
 
 

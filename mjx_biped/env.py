@@ -122,6 +122,8 @@ class BipedEnv(Env):
         self.trajectory = jnp.asarray(
             gait.make_trajectory(cfg.gait, self.robot, cfg.sim.control_hz))
         self.nominal_height = cfg.gait.hip_height + self.robot.hip_below_base
+        # N, what the guide's effort metrics measure its forces against (guide.effort).
+        self.weight = self.robot.mass * float(-self.mj_model.opt.gravity[2])
         heights = jnp.asarray(grid.heights, jnp.float32)
         self.tables = TerrainTables(
             heights=heights,
@@ -268,19 +270,23 @@ class BipedEnv(Env):
         lin, ang = sensing.base_velocity_world(data, r)
         _, lateral, heading = paths.project(path, cum, pos[:2])
         ground = self._base_ground(pos[:2])
-        wrench = guide.base_wrench(cfg.guide, info.levels.guide, pos, lin, rpy, ang, heading,
-                                   lateral, ground + self.nominal_height, cfg.goal_speed)
+        guide_wrench = guide.base_wrench(cfg.guide, info.levels.guide, pos, lin, rpy, ang,
+                                         heading, lateral, ground + self.nominal_height,
+                                         cfg.goal_speed, self.weight)
         perturb = guide.perturb_step(cfg.perturb, info.perturb, info.levels.perturb,
                                      cfg.sim.control_hz, k_perturb)
-        wrench = wrench + guide.perturb_wrench(perturb)
+        wrench = guide_wrench + guide.perturb_wrench(perturb)
+        tau_policy = action * jnp.asarray(r.torque_limit)
         data = data.replace(
-            ctrl=action * jnp.asarray(r.torque_limit),
+            ctrl=tau_policy,
             qfrc_applied=jnp.zeros(self.mj_model.nv).at[r.joint_qvel].set(tau_guide),
             xfrc_applied=jnp.zeros((self.mj_model.nbody, 6)).at[r.base_body].set(wrench),
         )
         data = jax.lax.fori_loop(0, cfg.sim.substeps,
                                  lambda _, d: mjx.step(self.mjx_model, d), data)
         out = self._after_physics(state, data, info, action, rng, perturb, path, cum)
+        effort = guide.effort(tau_guide, tau_policy, guide_wrench, heading, self.weight)
+        out = out.replace(metrics={**out.metrics, **effort})
         if not self.cfg.depth.enabled or render is False:
             return out
         if render is None:
@@ -456,7 +462,7 @@ class BipedEnv(Env):
         return tuple(f"reward/{n}" for n in rewards.REWARD_TERMS) + (
             "distance", "distance_frac", "success", "fall", "fall_pit", "fall_leg", "timeout",
             "nonfinite",
-            "difficulty", "guide_level", "perturb_level")
+            "difficulty", "guide_level", "perturb_level") + guide.EFFORT_METRICS
 
     # ---- inspection ----------------------------------------------------------------------
     def to_mujoco(self, state: State, i: int | None = None) -> tuple[mujoco.MjModel, mujoco.MjData]:

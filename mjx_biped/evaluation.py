@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from mjx_biped import config as config_lib
-from mjx_biped import curriculum, terrain
+from mjx_biped import curriculum, guide, terrain
 from mjx_biped.config import CurriculumStage, EnvConfig, TrainConfig
 from mjx_biped.env import BipedEnv, check_config
 
@@ -42,7 +42,8 @@ CHUNK_STEPS = 60  # control steps between checks that every trial has ended (0.5
 HISTOGRAM_BINS = 10
 _BARS = " ▁▂▃▄▅▆▇█"
 _RECORDED = ("distance_frac", "distance", "success", "fall", "fall_pit", "fall_leg",
-             "timeout", "nonfinite")
+             "timeout", "nonfinite")  # each trial's value at its last step
+_SUMMED = guide.EFFORT_METRICS  # summed over each trial's steps
 
 
 class CheckpointError(ValueError):
@@ -206,6 +207,8 @@ class Trials:
     variant: np.ndarray  # int, terrain sample of each trial
     poses: np.ndarray  # (RECORD_TRIALS, frames, nq) qpos of the first trials every RECORD_STRIDE
     frames: np.ndarray  # (RECORD_TRIALS,) valid frames of each recorded trial
+    # guide.EFFORT_METRICS name -> (trials,) that metric summed over each trial's steps
+    effort: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
 
 
 def _freeze(done: jax.Array, old: Any, new: Any) -> Any:
@@ -251,7 +254,7 @@ class Evaluator:
             k_reset, k_act = jax.random.split(rng)
             state = jax.vmap(env.reset_at)(jax.random.split(k_reset, n), levels)
             poses = jnp.zeros((n_frames, n_rec, nq)).at[0].set(state.pipeline_state.qpos[:n_rec])
-            out = {name: jnp.zeros(n) for name in _RECORDED}
+            out = {name: jnp.zeros(n) for name in _RECORDED + _SUMMED}
             out["steps"] = jnp.zeros(n, jnp.int32)
             carry = (state, jnp.zeros(n, bool), out, poses, jnp.int32(0), k_act)
 
@@ -266,6 +269,8 @@ class Evaluator:
                 ended = (nstate.done > 0) & ~done
                 out = {**{name: jnp.where(ended, nstate.metrics[name], out[name])
                           for name in _RECORDED},
+                       **{name: out[name] + jnp.where(done, 0.0, nstate.metrics[name])
+                          for name in _SUMMED},
                        "steps": jnp.where(ended, t + 1, out["steps"])}
                 state = _freeze(done, state, nstate)
                 done = done | ended
@@ -305,7 +310,8 @@ class Evaluator:
             fall_leg=out["fall_leg"] > 0, timeout=out["timeout"] > 0,
             nonfinite=out["nonfinite"] > 0, steps=steps, variant=np.asarray(variant),
             poses=np.swapaxes(np.asarray(poses), 0, 1),
-            frames=steps[:n_rec] // RECORD_STRIDE + 1)
+            frames=steps[:n_rec] // RECORD_STRIDE + 1,
+            effort={name: out[name] for name in _SUMMED})
 
     def levels(self, difficulty: int | None, guide: float, perturb: float) -> curriculum.Levels:
         """Batched levels for the trials: fixed difficulty, guide and perturbation."""
@@ -394,7 +400,17 @@ def summarize(trials: Trials) -> dict:
         "histogram_text": histogram_text(counts),
         "per_trial_distance_pct": [round(float(x), 3) for x in pct],
         "per_trial_success": [bool(x) for x in trials.success],
+        **effort_summary(trials),
     }
+
+
+def effort_summary(trials: Trials) -> dict:
+    """The guide's effort (guide.effort) per control step, pooled over every trial's steps:
+    its share of the joint torque and its lift and push as fractions of the weight (all 0
+    with the guide off)."""
+    steps = float(np.sum(trials.steps))
+    return {name: float(np.sum(total)) / steps if steps > 0 else 0.0
+            for name, total in trials.effort.items()}
 
 
 def histogram(pct: np.ndarray, bins: int = HISTOGRAM_BINS) -> list[int]:
@@ -428,7 +444,10 @@ def format_summary(result: dict) -> str:
         f" {100 * result['fall_leg_rate']:.1f}% a leg inside the terrain)"
         f"   timeout: {100 * result['timeout_rate']:.1f}%",
         f"histogram: {result['histogram_text']}  ({' '.join(map(str, result['histogram']))})",
-    ])
+    ] + ([f"guide's effort per step: {100 * result['guide_joint_share']:.1f}% of the joint "
+          f"torque, lift {100 * result['guide_lift']:.1f}% and push "
+          f"{100 * result['guide_push']:.1f}% of the weight"]
+         if result["guide"] and "guide_joint_share" in result else []))
 
 
 # --------------------------------------------------------------------------------------

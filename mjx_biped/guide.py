@@ -28,7 +28,7 @@ def check_guide(guide: GuideConfig, perturb: PerturbConfig, control_hz: float) -
         gains = getattr(guide, key)
         if len(gains) != 3 or not all(math.isfinite(g) and g >= 0 for g in gains):
             problems.append(f"guide.{key} must be 3 gains >= 0, got {gains}")
-    for key in ("joint_kp", "joint_kd"):
+    for key in ("joint_kp", "joint_kd", "max_lift"):
         value = getattr(guide, key)
         if not (math.isfinite(value) and value >= 0):
             problems.append(f"guide.{key} must be >= 0, got {value}")
@@ -46,12 +46,14 @@ def check_guide(guide: GuideConfig, perturb: PerturbConfig, control_hz: float) -
 
 def base_wrench(cfg: GuideConfig, level: jax.Array, pos: jax.Array, lin_vel: jax.Array,
                 rpy: jax.Array, ang_vel: jax.Array, path_heading: jax.Array,
-                lateral: jax.Array, target_height: jax.Array, goal_speed: float) -> jax.Array:
+                lateral: jax.Array, target_height: jax.Array, goal_speed: float,
+                weight: float = 0.0) -> jax.Array:
     """The 6-DOF PD wrench (world force, world torque) of the gantry on the base, (6,).
 
     Targets: speed `goal_speed` along the path heading, no lateral offset from the centreline,
     z at `target_height`, roll and pitch zero, yaw along the path, all other velocities zero.
     Gains act in the path frame (forward, lateral, up), so a curve turns the gantry with it.
+    With `cfg.max_lift` > 0 the upward force is capped at that fraction of `weight` (N).
     """
     to_world = yaw_rotation(path_heading)
     v_path = to_world.T @ lin_vel
@@ -66,7 +68,13 @@ def base_wrench(cfg: GuideConfig, level: jax.Array, pos: jax.Array, lin_vel: jax
     torque = heading_to_world @ (kp_rot * ang_err) - heading_to_world @ (
         kd_rot * (heading_to_world.T @ ang_vel))
     scale = level * float(cfg.on_base)
-    return scale * jnp.concatenate([force, torque])
+    force = scale * force
+    if cfg.max_lift > 0:
+        if not weight > 0:
+            raise ValueError("guide.max_lift caps the lift at a fraction of the robot's weight: "
+                             f"base_wrench needs that weight (N > 0), got {weight}")
+        force = force.at[2].set(jnp.minimum(force[2], cfg.max_lift * weight))
+    return jnp.concatenate([force, scale * torque])
 
 
 def joint_torques(cfg: GuideConfig, level: jax.Array, q: jax.Array, qd: jax.Array,
@@ -108,3 +116,28 @@ def perturb_step(cfg: PerturbConfig, state: PerturbState, magnitude: jax.Array,
 def perturb_wrench(state: PerturbState) -> jax.Array:
     """The wrench to apply this step (zero when none acts)."""
     return jnp.where(state.steps_left > 0, state.wrench, 0.0)
+
+
+# Per-step metrics of how much of the walk the guide does (env.step; never observed). On the
+# obstacle terrains the CPU runs stall in stage 2 with a policy that walks guided and falls
+# unguided (RESULTS.md): these say whether, as f falls, the policy takes the guide's work over.
+EFFORT_METRICS = ("guide_joint_share", "guide_lift", "guide_push")
+
+
+def effort(tau_guide: jax.Array, tau_policy: jax.Array, wrench: jax.Array,
+           heading: jax.Array, weight: float) -> dict[str, jax.Array]:
+    """The guide's part of this step's work, by `EFFORT_METRICS` name.
+
+    guide_joint_share: the guide's share of the summed absolute joint torque (guide PD
+    against policy actuators), 0..1; guide_lift: the gantry's upward force, and guide_push:
+    its force along the path heading, both as fractions of the robot's weight (N / N). The
+    wrench is the guide's alone (no perturbation).
+    """
+    g, p = jnp.sum(jnp.abs(tau_guide)), jnp.sum(jnp.abs(tau_policy))
+    share = jnp.where(g + p > 0, g / jnp.maximum(g + p, 1e-9), 0.0)
+    forward = jnp.cos(heading) * wrench[0] + jnp.sin(heading) * wrench[1]
+    out = {"guide_joint_share": share, "guide_lift": wrench[2] / weight,
+           "guide_push": forward / weight}
+    # A non-finite state is reset by the caller; its metrics must not carry a NaN.
+    return {k: jnp.nan_to_num(v, nan=0.0, posinf=0.0, neginf=0.0).astype(jnp.float32)
+            for k, v in out.items()}

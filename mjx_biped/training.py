@@ -59,6 +59,7 @@ import numpy as np
 from mjx_biped import config as config_lib
 from mjx_biped import curriculum, evaluation, networks, presets, terrain
 from mjx_biped import env as env_lib
+from mjx_biped import guide as guide_lib
 from mjx_biped.config import CurriculumStage, TrainConfig
 from mjx_biped.evaluation import CheckpointError
 
@@ -621,6 +622,10 @@ def report_row(step: int, episode: dict, levels: dict | None, ev: dict | None,
         elif name in _LOSSES:
             row[f"loss/{name}"] = float(value)
     length = float(episode.get("episode/length", 0.0))
+    if length > 0:  # the guide's effort per control step over the finished episodes
+        for name in guide_lib.EFFORT_METRICS:
+            if f"episode/{name}" in episode:
+                row[f"train/{name}"] = float(episode[f"episode/{name}"]) / length
     if levels:
         for name in ("difficulty", "guide", "perturb"):
             row[f"levels/{name}"] = float(np.mean(levels[name]))

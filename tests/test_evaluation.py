@@ -54,6 +54,15 @@ def test_zero_policy_goes_nowhere_and_the_guide_carries_it(flat_env) -> None:
     assert guided["distance_pct"] > still["distance_pct"] + 10.0
     assert 1.5 < guided["distance_m"] < 3.2
     assert guided["distance_pct"] == pytest.approx(100 * guided["distance_m"] / path, rel=0.05)
+    # The guide's effort over the trials' steps: all of the joint torque of a zero policy,
+    # and none of anything with the guide off.
+    # (Each trial's first step starts on the target pose at rest: no torque, no share.)
+    assert guided["guide_joint_share"] == pytest.approx(1.0 - 1.0 / guided["episode_steps"])
+    assert 0.0 < guided["guide_lift"] < 1.0 and 0.0 < guided["guide_push"] < 0.5
+    assert (still["guide_joint_share"], still["guide_lift"], still["guide_push"]) == (0, 0, 0)
+    assert "guide's effort per step: 99.7% of the joint torque" in (
+        evaluation.format_summary(guided))
+    assert "effort" not in evaluation.format_summary(still)
 
     # Per trial: the percentage is the distance along the path over that sample's length.
     t = guided["_trials"]
@@ -77,9 +86,13 @@ def test_summary_numbers() -> None:
         fall=np.array([1, 1, 0, 0], bool), fall_pit=np.array([0, 1, 0, 0], bool),
         fall_leg=np.array([1, 0, 0, 0], bool), timeout=np.array([0, 0, 0, 1], bool), nonfinite=np.zeros(4, bool),
         steps=np.array([10, 20, 30, 40]), variant=np.zeros(4, int),
-        poses=np.zeros((3, 2, 19)), frames=np.ones(3, int))
+        poses=np.zeros((3, 2, 19)), frames=np.ones(3, int),
+        effort={"guide_joint_share": np.array([10.0, 0.0, 15.0, 0.0]),
+                "guide_lift": np.array([1.0, 2.0, 3.0, 4.0])})
     s = evaluation.summarize(trials)
     assert s["distance_pct"] == pytest.approx(43.75)
+    # Pooled over the trials' 100 steps, not averaged per trial.
+    assert s["guide_joint_share"] == pytest.approx(0.25) and s["guide_lift"] == 0.1
     half = 1.96 * np.std(100 * fracs, ddof=1) / 2
     assert s["distance_pct_ci95"] == pytest.approx([43.75 - half, 43.75 + half])
     assert (s["success_rate"], s["fall_rate"], s["timeout_rate"]) == (0.25, 0.5, 0.25)

@@ -7,7 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import make_levels
+from conftest import ENV_KW, make_levels, make_rollout
 
 from mjx_biped import guide, sensing
 from mjx_biped.config import GuideConfig, PerturbConfig
@@ -48,6 +48,14 @@ def test_full_guide_carries_a_zero_policy_at_1_m_per_s(env, guided) -> None:
     speed = (dist[10 * HZ - 1] - dist[5 * HZ - 1]) / 5.0
     assert 0.7 < speed < 1.3
     assert dist[-1] > 7.0  # 10 s at ~1 m/s, along the curved path
+    # With a zero policy every joint torque is the guide's; the gantry holds part of the
+    # weight up and pushes the robot along the path, never more than its weight.
+    # (The first step starts on the target pose at rest: no torque at all, so no share.)
+    share = m["guide_joint_share"][rows]
+    assert share[0] == 0.0
+    np.testing.assert_array_equal(share[1:], 1.0)
+    assert 0.0 < m["guide_lift"][rows].mean() < 1.0
+    assert 0.0 < m["guide_push"][rows].mean() < 0.5
 
 
 def test_guided_walk_follows_the_gait_link(env, guided) -> None:
@@ -82,6 +90,8 @@ def test_no_guide_zero_policy_falls(env, reset_at, rollout) -> None:
     assert rec["truncation"][first] == 0.0  # a fall is terminal for the value function
     # With the guide off and p = 0 nothing but the policy pushes the base.
     np.testing.assert_array_equal(rec["xfrc_base"][: first + 1], 0.0)
+    for name in guide.EFFORT_METRICS:  # and the guide does none of the work
+        np.testing.assert_array_equal(rec["metrics"][name][: first + 1], 0.0)
     np.testing.assert_array_equal(rec["qvel"].shape[1], env.mj_model.nv)
 
 
@@ -111,6 +121,63 @@ def test_base_wrench_targets() -> None:
     np.testing.assert_array_equal(guide.base_wrench(cfg, jnp.float32(0.0), **b), 0.0)
     off = GuideConfig(on_base=False)
     np.testing.assert_array_equal(guide.base_wrench(off, jnp.float32(1.0), **b), 0.0)
+    # guide.max_lift caps the upward force at a fraction of the weight, nothing else.
+    capped = GuideConfig(max_lift=0.1)
+    w_cap = np.asarray(guide.base_wrench(capped, jnp.float32(1.0), **b, weight=400.0))
+    assert w[2] == pytest.approx(200.0, abs=1e-2) and w_cap[2] == pytest.approx(40.0)
+    np.testing.assert_allclose(np.delete(w_cap, 2), np.delete(w, 2), atol=1e-6)
+    high = dict(b, pos=jnp.array([0.0, 0.0, 0.96]))  # 5 cm high: pulled down, uncapped
+    np.testing.assert_allclose(guide.base_wrench(capped, jnp.float32(1.0), **high, weight=400.0),
+                               guide.base_wrench(cfg, jnp.float32(1.0), **high), atol=1e-6)
+    with pytest.raises(ValueError, match="needs that weight"):
+        guide.base_wrench(capped, jnp.float32(1.0), **b)
+
+
+def test_effort_metrics() -> None:
+    """The guide's share of the joint torque and its lift and push in body weights."""
+    tau_g = jnp.array([3.0, -1.0] + [0.0] * 10)
+    tau_p = jnp.array([0.0, 2.0, -2.0] + [0.0] * 9)
+    wrench = jnp.array([0.0, 100.0, 200.0, 5.0, 5.0, 5.0])
+    e = guide.effort(tau_g, tau_p, wrench, jnp.float32(np.pi / 2), weight=800.0)
+    assert set(e) == set(guide.EFFORT_METRICS)
+    assert float(e["guide_joint_share"]) == pytest.approx(4.0 / 8.0)
+    assert float(e["guide_lift"]) == pytest.approx(0.25)
+    assert float(e["guide_push"]) == pytest.approx(0.125, abs=1e-6)  # heading +y
+    zero = guide.effort(jnp.zeros(12), jnp.zeros(12), jnp.zeros(6), jnp.float32(0.0), 800.0)
+    assert all(float(v) == 0.0 for v in zero.values())  # 0/0 is no share, not NaN
+    bad = guide.effort(tau_g.at[0].set(jnp.nan), tau_p, wrench.at[2].set(jnp.inf),
+                       jnp.float32(0.0), 800.0)
+    assert all(np.isfinite(float(v)) for v in bad.values())
+
+
+def test_effort_reported_per_step_over_finished_episodes() -> None:
+    from mjx_biped import training
+
+    episode = {"episode/length": 200.0, "episode/guide_joint_share": 120.0,
+               "episode/guide_lift": 20.0, "episode/guide_push": -10.0}
+    row = training.report_row(100, episode, None, None, sps=1.0, wall=1.0)
+    assert row["train/guide_joint_share"] == pytest.approx(0.6)
+    assert row["train/guide_lift"] == pytest.approx(0.1)
+    assert row["train/guide_push"] == pytest.approx(-0.05)
+    assert "train/guide_lift" not in training.report_row(0, {}, None, None, 1.0, 1.0)
+
+
+def test_env_caps_the_gantry_lift_at_max_lift() -> None:
+    """With guide.max_lift the env's gantry never lifts more than that share of the weight
+    (a zero policy under the full guide sags into the cap and reaches it), and the wrench the
+    env applies is capped too."""
+    import mjx_biped
+    from mjx_biped import config as config_lib
+    from mjx_biped.config import EnvConfig
+
+    cfg = config_lib.with_overrides(EnvConfig(), ["depth.enabled=false", "guide.max_lift=0.1"])
+    env = mjx_biped.make_env("flat", cfg, **ENV_KW)
+    state = jax.jit(env.reset_at)(jax.random.PRNGKey(1), make_levels(1, guide=1.0))
+    _, rec = make_rollout(env)(state, jnp.zeros(env.action_size), 120)
+    lift = rec["metrics"]["guide_lift"][:120]
+    assert lift.max() == pytest.approx(0.1, abs=1e-5)  # it reaches the cap and stays under
+    assert 0.05 < lift.mean() <= 0.1 + 1e-6
+    np.testing.assert_allclose(rec["xfrc_base"][:120, 2].max(), 0.1 * env.weight, rtol=1e-4)
 
 
 def test_joint_torques_pd() -> None:
