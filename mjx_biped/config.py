@@ -103,6 +103,14 @@ class GuideConfig:
     # weight on it, a flat walker that walks unguided 2-4% (guide.effort, RESULTS.md): a
     # capped lift leaves the guide's balance and progress help but not the weight.
     max_lift: float = 0.0
+    # Not in the paper either (0 = no cap): the most righting torque (roll and pitch together)
+    # the gantry may apply, as a lever arm in m times the weight (N m / N). Under max_lift the
+    # gaps policy still falls unguided and keeps 17% of its guided walk on the wrench alone,
+    # 0.2% on the joint PD alone: it leans on the balance (RESULTS.md). The centre of mass
+    # stands 0.76 m above the soles, so 0.02 holds a lean of 1.5 deg against gravity; the
+    # uncapped pitch and roll gains (400 N m/rad against gravity's 0.76 m x 414 N = 316 N m
+    # per rad of lean) hold any lean while f > 0.79.
+    max_righting: float = 0.0
     initial_level: float = 1.0  # f at the start (1 = full gains)
 
 

@@ -446,7 +446,8 @@ def format_summary(result: dict) -> str:
         f"histogram: {result['histogram_text']}  ({' '.join(map(str, result['histogram']))})",
     ] + ([f"guide's effort per step: {100 * result['guide_joint_share']:.1f}% of the joint "
           f"torque, lift {100 * result['guide_lift']:.1f}% and push "
-          f"{100 * result['guide_push']:.1f}% of the weight"]
+          f"{100 * result['guide_push']:.1f}% of the weight, righting torque "
+          f"{100 * result['guide_righting']:.1f} cm x the weight"]
          if result["guide"] and "guide_joint_share" in result else []))
 
 

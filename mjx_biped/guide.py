@@ -28,7 +28,7 @@ def check_guide(guide: GuideConfig, perturb: PerturbConfig, control_hz: float) -
         gains = getattr(guide, key)
         if len(gains) != 3 or not all(math.isfinite(g) and g >= 0 for g in gains):
             problems.append(f"guide.{key} must be 3 gains >= 0, got {gains}")
-    for key in ("joint_kp", "joint_kd", "max_lift"):
+    for key in ("joint_kp", "joint_kd", "max_lift", "max_righting"):
         value = getattr(guide, key)
         if not (math.isfinite(value) and value >= 0):
             problems.append(f"guide.{key} must be >= 0, got {value}")
@@ -53,7 +53,9 @@ def base_wrench(cfg: GuideConfig, level: jax.Array, pos: jax.Array, lin_vel: jax
     Targets: speed `goal_speed` along the path heading, no lateral offset from the centreline,
     z at `target_height`, roll and pitch zero, yaw along the path, all other velocities zero.
     Gains act in the path frame (forward, lateral, up), so a curve turns the gantry with it.
-    With `cfg.max_lift` > 0 the upward force is capped at that fraction of `weight` (N).
+    With `cfg.max_lift` > 0 the upward force is capped at that fraction of `weight` (N); with
+    `cfg.max_righting` > 0 the righting torque (roll and pitch, as one vector about the
+    horizontal) is capped at `max_righting * weight` N m, its direction kept, the yaw torque not.
     """
     to_world = yaw_rotation(path_heading)
     v_path = to_world.T @ lin_vel
@@ -65,16 +67,21 @@ def base_wrench(cfg: GuideConfig, level: jax.Array, pos: jax.Array, lin_vel: jax
     kp_rot, kd_rot = jnp.array(cfg.base_kp_rot), jnp.array(cfg.base_kd_rot)
     heading_to_world = yaw_rotation(rpy[2])
     ang_err = jnp.array([-rpy[0], -rpy[1], wrap_angle(path_heading - rpy[2])])
-    torque = heading_to_world @ (kp_rot * ang_err) - heading_to_world @ (
-        kd_rot * (heading_to_world.T @ ang_vel))
+    torque = kp_rot * ang_err - kd_rot * (heading_to_world.T @ ang_vel)  # heading frame
     scale = level * float(cfg.on_base)
-    force = scale * force
+    force, torque = scale * force, scale * torque
+    if (cfg.max_lift > 0 or cfg.max_righting > 0) and not weight > 0:
+        raise ValueError("guide.max_lift and guide.max_righting cap the gantry against the "
+                         f"robot's weight: base_wrench needs that weight (N > 0), got {weight}")
     if cfg.max_lift > 0:
-        if not weight > 0:
-            raise ValueError("guide.max_lift caps the lift at a fraction of the robot's weight: "
-                             f"base_wrench needs that weight (N > 0), got {weight}")
         force = force.at[2].set(jnp.minimum(force[2], cfg.max_lift * weight))
-    return jnp.concatenate([force, scale * torque])
+    if cfg.max_righting > 0:
+        tilt = torque[:2]
+        norm = jnp.sqrt(jnp.sum(tilt ** 2))
+        cap = cfg.max_righting * weight
+        # Scale the (roll, pitch) vector down, not each axis: the push keeps its direction.
+        torque = torque.at[:2].set(tilt * jnp.minimum(1.0, cap / jnp.maximum(norm, 1e-9)))
+    return jnp.concatenate([force, heading_to_world @ torque])
 
 
 def joint_torques(cfg: GuideConfig, level: jax.Array, q: jax.Array, qd: jax.Array,
@@ -121,7 +128,7 @@ def perturb_wrench(state: PerturbState) -> jax.Array:
 # Per-step metrics of how much of the walk the guide does (env.step; never observed). On the
 # obstacle terrains the CPU runs stall in stage 2 with a policy that walks guided and falls
 # unguided (RESULTS.md): these say whether, as f falls, the policy takes the guide's work over.
-EFFORT_METRICS = ("guide_joint_share", "guide_lift", "guide_push")
+EFFORT_METRICS = ("guide_joint_share", "guide_lift", "guide_push", "guide_righting")
 
 
 def effort(tau_guide: jax.Array, tau_policy: jax.Array, wrench: jax.Array,
@@ -130,14 +137,17 @@ def effort(tau_guide: jax.Array, tau_policy: jax.Array, wrench: jax.Array,
 
     guide_joint_share: the guide's share of the summed absolute joint torque (guide PD
     against policy actuators), 0..1; guide_lift: the gantry's upward force, and guide_push:
-    its force along the path heading, both as fractions of the robot's weight (N / N). The
-    wrench is the guide's alone (no perturbation).
+    its force along the path heading, both as fractions of the robot's weight (N / N);
+    guide_righting: its roll and pitch torque (the norm about the horizontal) over the weight
+    (N m / N = m), the offset of the centre of mass from its support that torque would hold
+    up. The wrench is the guide's alone (no perturbation).
     """
     g, p = jnp.sum(jnp.abs(tau_guide)), jnp.sum(jnp.abs(tau_policy))
     share = jnp.where(g + p > 0, g / jnp.maximum(g + p, 1e-9), 0.0)
     forward = jnp.cos(heading) * wrench[0] + jnp.sin(heading) * wrench[1]
     out = {"guide_joint_share": share, "guide_lift": wrench[2] / weight,
-           "guide_push": forward / weight}
+           "guide_push": forward / weight,
+           "guide_righting": jnp.sqrt(wrench[3] ** 2 + wrench[4] ** 2) / weight}
     # A non-finite state is reset by the caller; its metrics must not carry a NaN.
     return {k: jnp.nan_to_num(v, nan=0.0, posinf=0.0, neginf=0.0).astype(jnp.float32)
             for k, v in out.items()}

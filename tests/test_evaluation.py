@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from mjx_biped import config as config_lib
-from mjx_biped import evaluation, terrain, training
+from mjx_biped import evaluation, guide, terrain, training
 from mjx_biped.config import EnvConfig, TrainConfig
 from mjx_biped.evaluation import CheckpointError
 from conftest import fake_checkpoint
@@ -59,7 +59,8 @@ def test_zero_policy_goes_nowhere_and_the_guide_carries_it(flat_env) -> None:
     # (Each trial's first step starts on the target pose at rest: no torque, no share.)
     assert guided["guide_joint_share"] == pytest.approx(1.0 - 1.0 / guided["episode_steps"])
     assert 0.0 < guided["guide_lift"] < 1.0 and 0.0 < guided["guide_push"] < 0.5
-    assert (still["guide_joint_share"], still["guide_lift"], still["guide_push"]) == (0, 0, 0)
+    assert 0.05 < guided["guide_righting"] < 0.3  # m (0.12): a limp robot leans on the gantry
+    assert all(still[name] == 0 for name in guide.EFFORT_METRICS)
     assert "guide's effort per step: 99.7% of the joint torque" in (
         evaluation.format_summary(guided))
     assert "effort" not in evaluation.format_summary(still)

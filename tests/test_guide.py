@@ -131,6 +131,21 @@ def test_base_wrench_targets() -> None:
                                guide.base_wrench(cfg, jnp.float32(1.0), **high), atol=1e-6)
     with pytest.raises(ValueError, match="needs that weight"):
         guide.base_wrench(capped, jnp.float32(1.0), **b)
+    # guide.max_righting caps the (roll, pitch) torque's norm at that lever arm x the weight,
+    # keeping its direction, after the level scales it; the force and the yaw torque stay.
+    tilted = dict(b, rpy=jnp.array([0.1, -0.2, 0.3]), path_heading=jnp.float32(0.5))
+    full = np.asarray(guide.base_wrench(cfg, jnp.float32(1.0), **tilted))
+    righting = GuideConfig(max_righting=0.05)
+    w_r = np.asarray(guide.base_wrench(righting, jnp.float32(1.0), **tilted, weight=400.0))
+    assert np.hypot(*full[3:5]) > 20.0  # uncapped: 400 N m/rad x 0.22 rad = 89 N m
+    assert np.hypot(*w_r[3:5]) == pytest.approx(0.05 * 400.0, rel=1e-5)
+    np.testing.assert_allclose(w_r[3:5] / np.hypot(*w_r[3:5]), full[3:5] / np.hypot(*full[3:5]),
+                               atol=1e-6)
+    np.testing.assert_allclose(w_r[[0, 1, 2, 5]], full[[0, 1, 2, 5]], atol=1e-4)
+    small = np.asarray(guide.base_wrench(righting, jnp.float32(0.1), **tilted, weight=400.0))
+    np.testing.assert_allclose(small, 0.1 * full, rtol=1e-5, atol=1e-5)  # 8.9 N m: under it
+    with pytest.raises(ValueError, match="max_righting"):
+        guide.base_wrench(righting, jnp.float32(1.0), **tilted)
 
 
 def test_effort_metrics() -> None:
@@ -143,6 +158,8 @@ def test_effort_metrics() -> None:
     assert float(e["guide_joint_share"]) == pytest.approx(4.0 / 8.0)
     assert float(e["guide_lift"]) == pytest.approx(0.25)
     assert float(e["guide_push"]) == pytest.approx(0.125, abs=1e-6)  # heading +y
+    # Roll and pitch 5 N m each: sqrt(50) N m over 800 N; the yaw torque is not righting.
+    assert float(e["guide_righting"]) == pytest.approx(np.sqrt(50.0) / 800.0)
     zero = guide.effort(jnp.zeros(12), jnp.zeros(12), jnp.zeros(6), jnp.float32(0.0), 800.0)
     assert all(float(v) == 0.0 for v in zero.values())  # 0/0 is no share, not NaN
     bad = guide.effort(tau_g.at[0].set(jnp.nan), tau_p, wrench.at[2].set(jnp.inf),
@@ -154,11 +171,13 @@ def test_effort_reported_per_step_over_finished_episodes() -> None:
     from mjx_biped import training
 
     episode = {"episode/length": 200.0, "episode/guide_joint_share": 120.0,
-               "episode/guide_lift": 20.0, "episode/guide_push": -10.0}
+               "episode/guide_lift": 20.0, "episode/guide_push": -10.0,
+               "episode/guide_righting": 4.0}
     row = training.report_row(100, episode, None, None, sps=1.0, wall=1.0)
     assert row["train/guide_joint_share"] == pytest.approx(0.6)
     assert row["train/guide_lift"] == pytest.approx(0.1)
     assert row["train/guide_push"] == pytest.approx(-0.05)
+    assert row["train/guide_righting"] == pytest.approx(0.02)
     assert "train/guide_lift" not in training.report_row(0, {}, None, None, 1.0, 1.0)
 
 
@@ -178,6 +197,24 @@ def test_env_caps_the_gantry_lift_at_max_lift() -> None:
     assert lift.max() == pytest.approx(0.1, abs=1e-5)  # it reaches the cap and stays under
     assert 0.05 < lift.mean() <= 0.1 + 1e-6
     np.testing.assert_allclose(rec["xfrc_base"][:120, 2].max(), 0.1 * env.weight, rtol=1e-4)
+
+
+def test_env_caps_the_righting_torque_at_max_righting() -> None:
+    """With guide.max_righting the gantry's roll and pitch torque never passes that lever arm
+    times the weight: a zero policy under the full guide leans into the cap."""
+    import mjx_biped
+    from mjx_biped import config as config_lib
+    from mjx_biped.config import EnvConfig
+
+    cfg = config_lib.with_overrides(EnvConfig(),
+                                    ["depth.enabled=false", "guide.max_righting=0.005"])
+    env = mjx_biped.make_env("flat", cfg, **ENV_KW)
+    state = jax.jit(env.reset_at)(jax.random.PRNGKey(1), make_levels(1, guide=1.0))
+    _, rec = make_rollout(env)(state, jnp.zeros(env.action_size), 120)
+    righting = rec["metrics"]["guide_righting"][:120]
+    assert righting.max() == pytest.approx(0.005, rel=1e-4)
+    applied = np.hypot(rec["xfrc_base"][:120, 3], rec["xfrc_base"][:120, 4])
+    assert applied.max() <= 0.005 * env.weight * (1 + 1e-4)
 
 
 def test_joint_torques_pd() -> None:
