@@ -111,6 +111,11 @@ class GuideConfig:
     # uncapped pitch and roll gains (400 N m/rad against gravity's 0.76 m x 414 N = 316 N m
     # per rad of lean) hold any lean while f > 0.79.
     max_righting: float = 0.0
+    # Not in the paper (0 = the paper: both guides scale with f): the guide level at which
+    # the gantry's gains reach zero, falling linearly from full at f 1, while the joint PD
+    # keeps f. The gaps policies lean on the wrench, not the joint PD (RESULTS.md): fading
+    # the wrench first leaves the joint PD as the last help, the one they must take over.
+    base_zero_at: float = 0.0
     initial_level: float = 1.0  # f at the start (1 = full gains)
 
 

@@ -32,6 +32,9 @@ def check_guide(guide: GuideConfig, perturb: PerturbConfig, control_hz: float) -
         value = getattr(guide, key)
         if not (math.isfinite(value) and value >= 0):
             problems.append(f"guide.{key} must be >= 0, got {value}")
+    if not (math.isfinite(guide.base_zero_at) and 0 <= guide.base_zero_at < 1):
+        problems.append(f"guide.base_zero_at must be a guide level in [0, 1) (the f at which "
+                        f"the gantry's gains reach 0), got {guide.base_zero_at}")
     # An impulse starts with probability rate_hz / control_hz per control step.
     top = control_hz if control_hz > 0 and math.isfinite(control_hz) else math.inf
     if not (math.isfinite(perturb.rate_hz) and 0 <= perturb.rate_hz <= top):
@@ -42,6 +45,15 @@ def check_guide(guide: GuideConfig, perturb: PerturbConfig, control_hz: float) -
                         f"{perturb.duration_steps}")
     if problems:
         raise ValueError("; ".join(problems))
+
+
+def base_scale(cfg: GuideConfig, level: jax.Array) -> jax.Array:
+    """The factor on the gantry's gains at guide level f: f itself (the paper), or with
+    `cfg.base_zero_at` = a > 0 falling linearly from 1 at f 1 to 0 at f a, so the base wrench
+    fades ahead of the joint PD (which keeps f); 0 with `cfg.on_base` off."""
+    a = cfg.base_zero_at
+    scale = level if a == 0 else jnp.clip((level - a) / (1.0 - a), 0.0, 1.0)
+    return scale * float(cfg.on_base)
 
 
 def base_wrench(cfg: GuideConfig, level: jax.Array, pos: jax.Array, lin_vel: jax.Array,
@@ -68,7 +80,7 @@ def base_wrench(cfg: GuideConfig, level: jax.Array, pos: jax.Array, lin_vel: jax
     heading_to_world = yaw_rotation(rpy[2])
     ang_err = jnp.array([-rpy[0], -rpy[1], wrap_angle(path_heading - rpy[2])])
     torque = kp_rot * ang_err - kd_rot * (heading_to_world.T @ ang_vel)  # heading frame
-    scale = level * float(cfg.on_base)
+    scale = base_scale(cfg, level)
     force, torque = scale * force, scale * torque
     if (cfg.max_lift > 0 or cfg.max_righting > 0) and not weight > 0:
         raise ValueError("guide.max_lift and guide.max_righting cap the gantry against the "

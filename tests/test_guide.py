@@ -148,6 +148,29 @@ def test_base_wrench_targets() -> None:
         guide.base_wrench(righting, jnp.float32(1.0), **tilted)
 
 
+def test_base_zero_at_fades_the_gantry_ahead_of_the_joint_pd() -> None:
+    """guide.base_zero_at = a: the wrench's factor falls linearly from 1 at f 1 to 0 at f a
+    (the paper's factor is f); the joint PD keeps f."""
+    ahead = GuideConfig(base_zero_at=0.5)
+    for f, want in ((1.0, 1.0), (0.75, 0.5), (0.5, 0.0), (0.3, 0.0)):
+        assert float(guide.base_scale(ahead, jnp.float32(f))) == pytest.approx(want)
+        assert float(guide.base_scale(GuideConfig(), jnp.float32(f))) == pytest.approx(f)
+    assert float(guide.base_scale(GuideConfig(base_zero_at=0.5, on_base=False),
+                                  jnp.float32(1.0))) == 0.0
+    z = jnp.zeros(3)
+    args = {"pos": jnp.array([0.0, 0.0, 0.86]), "lin_vel": z, "rpy": jnp.array([0.1, 0.0, 0.0]),
+            "ang_vel": z, "path_heading": jnp.float32(0.0), "lateral": jnp.float32(0.1),
+            "target_height": jnp.float32(0.91), "goal_speed": 1.0}
+    full = np.asarray(guide.base_wrench(GuideConfig(), jnp.float32(1.0), **args))
+    np.testing.assert_allclose(guide.base_wrench(ahead, jnp.float32(0.75), **args), 0.5 * full,
+                               rtol=1e-5, atol=1e-5)
+    np.testing.assert_array_equal(guide.base_wrench(ahead, jnp.float32(0.4), **args), 0.0)
+    q, qd = jnp.linspace(-0.5, 0.5, 12), jnp.zeros(12)
+    np.testing.assert_allclose(guide.joint_torques(ahead, jnp.float32(0.4), q, qd, jnp.zeros(12)),
+                               guide.joint_torques(GuideConfig(), jnp.float32(0.4), q, qd,
+                                                   jnp.zeros(12)))
+
+
 def test_effort_metrics() -> None:
     """The guide's share of the joint torque and its lift and push in body weights."""
     tau_g = jnp.array([3.0, -1.0] + [0.0] * 10)
