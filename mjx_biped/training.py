@@ -628,8 +628,15 @@ def report_row(step: int, episode: dict, levels: dict | None, ev: dict | None,
                 row[f"train/{name}"] = float(episode[f"episode/{name}"]) / length
     if levels:
         for name in ("difficulty", "guide", "perturb"):
-            row[f"levels/{name}"] = float(np.mean(levels[name]))
-            row[f"levels/{name}_std"] = float(np.std(levels[name]))
+            values = np.asarray(levels[name])
+            row[f"levels/{name}"] = float(np.mean(values))
+            row[f"levels/{name}_std"] = float(np.std(values))
+            # The mean hides stranded envs: on gaps (RESULTS.md) two of 32 envs sat at f 1 for
+            # millions of steps while the rest reached 0.12-0.18, so the mean read 0.20 and the
+            # median 0.18. The extremes and the median show such a split at a glance.
+            row[f"levels/{name}_min"] = float(np.min(values))
+            row[f"levels/{name}_median"] = float(np.median(values))
+            row[f"levels/{name}_max"] = float(np.max(values))
         if "stage" in levels:
             stage = np.asarray(levels["stage"])
             for st in CurriculumStage:

@@ -284,6 +284,12 @@ def test_levels_logged_per_stage_and_stage_marks():
     row = training.report_row(100, {}, levels, None, sps=1.0, wall=1.0)
     assert row["levels/difficulty"] == pytest.approx(6.5)
     assert row["levels/difficulty_std"] == pytest.approx(np.std([10, 10, 4, 2]))
+    # the extremes and the median show envs stranded away from the mean
+    assert row["levels/guide_min"] == pytest.approx(0.65)
+    assert row["levels/guide_median"] == pytest.approx(1.0)
+    assert row["levels/guide_max"] == pytest.approx(1.0)
+    assert row["levels/difficulty_median"] == pytest.approx(7.0)
+    assert row["levels/difficulty_min"] == 2 and row["levels/difficulty_max"] == 10
     assert row["levels/stage_terrain"] == 0.5 and row["levels/stage_guide"] == 0.5
     assert row["levels/stage_perturb"] == 0.0 and row["levels/stage_done"] == 0.0
     rows = [
