@@ -267,6 +267,15 @@ class CurriculumConfig:
     # With it and guide_recover_after at 3 the same run kept f near 0.07 and its unguided
     # policy walked 17.6% of d10 instead of 30.8% (RESULTS.md): an option to study, not a fix.
     guide_return_after: int = 0
+    # Not in the paper (0 = off, its rule; per-env mode only): when a stage-2 episode ends,
+    # an env whose guide level is more than this many decays above the median level of the
+    # batch's stage-2 envs is set to that median (rounded to the higher guide), its streak
+    # cleared. The paper trains one env, so its f is the policy's f; with one f per env, an
+    # env can be left behind at f = 1 while the rest of the batch reaches f ~0.1, and the
+    # policy, adapted to weak guidance, then never earns the streak that would let it out:
+    # on gaps (CPU, RESULTS.md) one or two of 32 envs sat at f 1 for 10M steps, reaching no
+    # path end in 64 evaluation trials at f 1.
+    guide_rejoin_gap: int = 0
     perturb_end: float = 1000.0  # N, p at the end of stage 3 (it starts at perturb.initial_magnitude)
     perturb_steps: int = 10  # linear advances from the initial magnitude to perturb_end
 

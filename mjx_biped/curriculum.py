@@ -18,6 +18,9 @@ the pure rule applied when that env's episode ends:
 - not in the paper, off by default: with `guide_return_after` = n > 0, n consecutive
   failures in stage 3 or after it (f = 0) send the env back to stage 2 at the last guide
   level before 0 (`last_guide_level`), keeping p; failures count down the same way.
+- not in the paper, off by default: with `guide_rejoin_gap` = n > 0, an env whose stage-2
+  episode ends more than n decays above the median guide level of the batch's stage-2 envs
+  takes that median level (`rejoin`, applied by the training wrapper, which sees the batch).
 
 In the global mode (`mode="global"`) one set of levels is shared: the batch advances when a
 `global_fraction` of envs have met the streak (see `update_global`).
@@ -106,6 +109,22 @@ def validate(cfg: EnvConfig) -> None:
             problems.append(f"curriculum.guide_return_after needs guide.initial_level "
                             f"({cfg.guide.initial_level}) >= curriculum.guide_threshold "
                             f"({c.guide_threshold}): there is no guide level to return to")
+    if c.guide_rejoin_gap < 0:
+        problems.append(f"curriculum.guide_rejoin_gap must be >= 0 (0 = off), got "
+                        f"{c.guide_rejoin_gap}")
+    elif c.guide_rejoin_gap > 0:
+        if c.mode != "per_env":
+            problems.append("curriculum.guide_rejoin_gap works in the per_env mode only, got "
+                            f"mode {c.mode!r}")
+        if not c.stage2:
+            problems.append("curriculum.guide_rejoin_gap needs curriculum.stage2 (it moves "
+                            "stage-2 guide levels)")
+        if c.hold_guide or c.continuous_decay > 0:
+            problems.append("curriculum.guide_rejoin_gap needs the per-advance guide decay "
+                            "(hold_guide off, continuous_decay 0): it counts decays")
+        if cfg.guide.initial_level <= 0:
+            problems.append("curriculum.guide_rejoin_gap needs guide.initial_level > 0, got "
+                            f"{cfg.guide.initial_level}")
     if problems:
         raise ValueError("; ".join(problems))
 
@@ -272,11 +291,19 @@ def last_guide_level(cfg: EnvConfig) -> float:
     """The smallest f stage 2 reaches before 0: initial_level times guide_decay as often as
     stays >= guide_threshold, multiplied in float32 as `advance` does (0.65^6 = 0.0754 for
     the defaults)."""
+    return float(_ladder(cfg)[-1])
+
+
+def _ladder(cfg: EnvConfig) -> list[np.float32]:
+    """The guide levels stage 2 holds, from guide.initial_level down to last_guide_level."""
     c = cfg.curriculum
-    f = np.float32(cfg.guide.initial_level)
-    while f > 0 and np.float32(f * np.float32(c.guide_decay)) >= c.guide_threshold:
-        f = np.float32(f * np.float32(c.guide_decay))
-    return float(f)
+    levels = [np.float32(cfg.guide.initial_level)]
+    while levels[-1] > 0:
+        f = np.float32(levels[-1] * np.float32(c.guide_decay))
+        if f < c.guide_threshold:
+            break
+        levels.append(f)
+    return levels
 
 
 def _return(cfg: EnvConfig, levels: Levels, old_streak: jax.Array, success: jax.Array
@@ -291,6 +318,47 @@ def _return(cfg: EnvConfig, levels: Levels, old_streak: jax.Array, success: jax.
         guide=jnp.where(back, last_guide_level(cfg), levels.guide).astype(jnp.float32),
         stage=jnp.where(back, int(CurriculumStage.GUIDE), levels.stage).astype(jnp.int32),
         streak=jnp.where(back, 0, failures).astype(jnp.int32))
+
+
+def guide_rung(cfg: EnvConfig, guide: jax.Array) -> jax.Array:
+    """How many stage-2 decays below guide.initial_level each f is (0 at the initial level),
+    rounded to the nearest whole decay; int32. Meaningful for f > 0 (stage 2)."""
+    c = cfg.curriculum
+    ratio = jnp.maximum(jnp.asarray(guide, jnp.float32), 1e-12) / cfg.guide.initial_level
+    return jnp.round(jnp.log(ratio) / np.log(c.guide_decay)).astype(jnp.int32)
+
+
+def guide_at_rung(cfg: EnvConfig, rung: jax.Array) -> jax.Array:
+    """guide.initial_level after `rung` decays (clipped to the ladder), multiplied in float32
+    one decay at a time as `advance` does, so that it is exactly a level stage 2 can hold."""
+    ladder = jnp.asarray(np.array(_ladder(cfg), np.float32))
+    return ladder[jnp.clip(rung, 0, ladder.shape[0] - 1)]
+
+
+def median_guide_rung(cfg: EnvConfig, guide: jax.Array, stage: jax.Array) -> jax.Array:
+    """The median rung (guide_rung) of the stage-2 envs of a batch (`guide`, `stage`: (N,)),
+    rounded down (to the stronger guide) when it falls between two; -1 when no env is in
+    stage 2."""
+    in_guide = stage == CurriculumStage.GUIDE
+    r = jnp.where(in_guide, guide_rung(cfg, guide).astype(jnp.float32), jnp.nan)
+    med = jnp.floor(jnp.nanmedian(r))
+    return jnp.where(jnp.any(in_guide), med, -1.0).astype(jnp.int32)
+
+
+def rejoin(cfg: EnvConfig, levels: Levels, ended: jax.Array, median_rung: jax.Array
+           ) -> Levels:
+    """guide_rejoin_gap = n on a batch: each env whose episode ended (`ended`, (N,) bool) in
+    stage 2 more than n decays above `median_rung` (median_guide_rung of the whole batch,
+    after this step's updates) takes the median's guide level, its streak cleared.
+
+    Only envs whose episode ended move, so no env's f changes within an episode.
+    """
+    c = cfg.curriculum
+    behind = (ended & (levels.stage == CurriculumStage.GUIDE) & (median_rung >= 0)
+              & (guide_rung(cfg, levels.guide) < median_rung - c.guide_rejoin_gap))
+    f = guide_at_rung(cfg, jnp.broadcast_to(median_rung, levels.guide.shape))
+    return levels.replace(guide=jnp.where(behind, f, levels.guide).astype(jnp.float32),
+                          streak=jnp.where(behind, 0, levels.streak).astype(jnp.int32))
 
 
 def update(cfg: EnvConfig, levels: Levels, success: jax.Array) -> Levels:

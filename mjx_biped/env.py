@@ -231,15 +231,16 @@ class BipedEnv(Env):
                      done=jnp.float32(0.0), metrics=metrics,
                      info={"env": info, "truncation": jnp.float32(0.0)})
 
-    def respawn(self, state: State, render: bool = True) -> State:
+    def respawn(self, state: State, render: bool = True, update_levels: bool = True) -> State:
         """The next episode of this env after `state` ended: a fresh tile at its new levels.
 
         In the per-env curriculum mode the levels first take the episode's outcome
-        (`curriculum.update`); in the global mode the wrapper has already updated them.
+        (`curriculum.update`); in the global mode, or with `update_levels` False (the
+        wrapper's guide_rejoin_gap rule), the wrapper has already updated them.
         """
         info = state.info["env"]
         levels = info.levels
-        if self.cfg.curriculum.mode == "per_env":
+        if self.cfg.curriculum.mode == "per_env" and update_levels:
             levels = curriculum.update(self.cfg, levels, state.metrics["success"] > 0)
         return self.reset_at(jax.random.fold_in(info.rng, 1), levels, render=render)
 

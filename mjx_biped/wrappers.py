@@ -65,6 +65,20 @@ def update_global_over_devices(cfg: EnvConfig, levels: curriculum.Levels, ended:
     return _shard(full, n, axis_name)
 
 
+def update_rejoin_over_devices(cfg: EnvConfig, levels: curriculum.Levels, ended: jax.Array,
+                               success: jax.Array, axis_name: str | None = None
+                               ) -> curriculum.Levels:
+    """The per-env update of the envs whose episode ended, then curriculum.rejoin
+    (guide_rejoin_gap) against the median guide level of the whole batch: every device
+    gathers the stage-2 guide levels (two numbers per env per step, paid only with the
+    option on), so each takes the same median as one device holding the whole batch."""
+    updated = jax.vmap(lambda lv, s: curriculum.update(cfg, lv, s))(levels, success)
+    levels = _select(ended, updated, levels)
+    guide, stage = _gather((levels.guide, levels.stage), axis_name)
+    median = curriculum.median_guide_rung(cfg, guide, stage)
+    return curriculum.rejoin(cfg, levels, ended, median)
+
+
 def _select(done: jax.Array, fresh: Any, old: Any) -> Any:
     """Per-env choice between two batched pytrees."""
     def pick(a: jax.Array, b: jax.Array) -> jax.Array:
@@ -170,7 +184,17 @@ class AutoResetEnv(Env):
                                                 nstate.metrics["success"] > 0, self.axis_name)
             nstate = nstate.replace(info={**nstate.info,
                                           "env": nstate.info["env"].replace(levels=levels)})
-        fresh = jax.vmap(lambda s: self.env.respawn(s, render=False))(nstate)
+        rejoin = (self.env.cfg.curriculum.mode == "per_env"
+                  and self.env.cfg.curriculum.guide_rejoin_gap > 0)
+        if rejoin:
+            # The rejoin rule needs the whole batch's levels, which one env's respawn does
+            # not see: update here (done envs only) and let respawn take them as they are.
+            levels = update_rejoin_over_devices(self.env.cfg, nstate.info["env"].levels, done,
+                                                nstate.metrics["success"] > 0, self.axis_name)
+            nstate = nstate.replace(info={**nstate.info,
+                                          "env": nstate.info["env"].replace(levels=levels)})
+        fresh = jax.vmap(lambda s: self.env.respawn(s, render=False,
+                                                    update_levels=not rejoin))(nstate)
         pipeline_state = _select(done, fresh.pipeline_state, nstate.pipeline_state)
         obs = _select(done, fresh.obs, nstate.obs)
         env_info = _select(done, fresh.info["env"], nstate.info["env"])

@@ -154,6 +154,58 @@ def test_recovery_and_return_together_climb_back_from_stage_3():
     assert float(levels.perturb) == 145.0
 
 
+REJOIN = with_curriculum(CFG, guide_rejoin_gap=2)
+
+
+def _ladder_by_advance(n: int) -> float:
+    """f after n stage-2 advances from the initial level, as `advance` computes it."""
+    levels = lv(10, 1.0, 50.0, G)
+    for _ in range(n):
+        levels = curriculum.advance(CFG, levels)
+    return float(levels.guide)
+
+
+def test_rejoin_moves_ended_stage2_envs_far_above_the_median_to_it():
+    """guide_rejoin_gap=2: the stage-2 rungs are 0, 4, 4, 5, 5, 1, 2 (median 4); env 0
+    (rung 0, ended) is more than two decays above it and takes rung 4's f exactly as four
+    advances make it, its streak cleared. Env 6 (rung 1) did not end and env 7 (rung 2)
+    is not more than two above: both stay, as do the stage-1 and stage-3 envs."""
+    rungs = [0, 4, 4, 5, 5, None, 1, 2, None]
+    stage = [G, G, G, G, G, T, G, G, P]
+    guide = [0.0 if s == P else (1.0 if r is None else _ladder_by_advance(r))
+             for r, s in zip(rungs, stage)]
+    batch = curriculum.Levels(difficulty=jnp.full(9, 10, jnp.int32),
+                              guide=jnp.asarray(guide, jnp.float32),
+                              perturb=jnp.full(9, 50.0, jnp.float32),
+                              stage=jnp.asarray(stage, jnp.int32),
+                              streak=jnp.asarray([2, 1, 0, 0, 0, 2, 1, 1, 0], jnp.int32))
+    ended = jnp.asarray([True, True, True, True, True, True, False, True, True])
+    median = curriculum.median_guide_rung(REJOIN, batch.guide, batch.stage)
+    assert int(median) == 4
+    assert np.asarray(curriculum.guide_rung(REJOIN, batch.guide))[:5].tolist() == [0, 4, 4, 5, 5]
+    out = jax.jit(lambda b, e, m: curriculum.rejoin(REJOIN, b, e, m))(batch, ended, median)
+    want = list(guide)
+    want[0] = _ladder_by_advance(4)
+    assert np.asarray(out.guide).tolist() == np.asarray(want, np.float32).tolist()
+    assert np.asarray(out.streak).tolist() == [0, 1, 0, 0, 0, 2, 1, 1, 0]
+    assert np.array_equal(out.stage, batch.stage) and np.all(np.asarray(out.difficulty) == 10)
+
+
+def test_median_guide_rung_rounds_to_the_stronger_guide_and_ignores_other_stages():
+    f4, f5 = _ladder_by_advance(4), _ladder_by_advance(5)
+    med = lambda g, s: int(curriculum.median_guide_rung(  # noqa: E731
+        REJOIN, jnp.asarray(g, jnp.float32), jnp.asarray(s, jnp.int32)))
+    assert med([f4, f5], [G, G]) == 4  # between 4 and 5: the higher f
+    assert med([f4, f5, 0.0, 0.0, 0.0], [G, G, P, P, D]) == 4  # f = 0 envs not counted
+    assert med([1.0, 0.0], [T, P]) == -1  # no env in stage 2
+    out = curriculum.rejoin(REJOIN, curriculum.Levels(
+        difficulty=jnp.int32([10]), guide=jnp.float32([1.0]), perturb=jnp.float32([50.0]),
+        stage=jnp.int32([T]), streak=jnp.int32([0])), jnp.bool_([True]), jnp.int32(-1))
+    assert float(out.guide[0]) == 1.0
+    # the ladder ends at the last guide level; rungs past it clip there
+    assert float(curriculum.guide_at_rung(REJOIN, jnp.int32(20))) == curriculum.last_guide_level(CFG)
+
+
 def test_continuous_decay_ignores_outcome():
     cfg = presets.apply("continuous-decay", CFG)
     out = curriculum.update(cfg, lv(10, 1.0, 50.0, G, 0), jnp.bool_(False))
@@ -273,6 +325,15 @@ def test_unknown_preset_and_inconsistent_configs_raise():
     with pytest.raises(ValueError, match="no guide level to return to"):
         curriculum.validate(cfg)
     curriculum.validate(RETURN)
+    for changes, message in [
+        (dict(guide_rejoin_gap=-1), "guide_rejoin_gap must be >= 0"),
+        (dict(mode="global"), "guide_rejoin_gap works in the per_env mode only"),
+        (dict(stage2=False), "guide_rejoin_gap needs curriculum.stage2"),
+        (dict(continuous_decay=0.995), "guide_rejoin_gap needs the per-advance guide decay"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            curriculum.validate(with_curriculum(REJOIN, **changes))
+    curriculum.validate(REJOIN)
 
 
 def test_levels_logged_per_stage_and_stage_marks():
@@ -385,3 +446,38 @@ def test_global_mode_through_the_wrapper_moves_every_env_together():
     d = np.asarray(d)
     assert d[:2].tolist() == [[1, 1], [1, 1]]  # two successes of env 0: not yet
     assert d[2].tolist() == [2, 2]  # the third: both advance together
+
+
+def test_rejoin_through_the_wrapper_uses_the_batch_median():
+    """guide_rejoin_gap=2 on three flat envs restored in stage 2 at f 1, 0.65^5, 0.65^5:
+    env 0 reaches its path end (a success: streak 1 under the paper's rule alone) and
+    respawns at the batch's median level 0.65^5, its streak cleared; the others, mid
+    episode, keep theirs."""
+    from mjx_biped import config as config_lib
+    from mjx_biped import make_env, wrappers
+
+    cfg = config_lib.with_overrides(EnvConfig(), ["depth.enabled=false",
+                                                  "curriculum.guide_rejoin_gap=2"])
+    env = make_env("flat", cfg, n_levels=3, n_variants=1)
+    f5 = _ladder_by_advance(5)
+    saved = curriculum.Levels(difficulty=np.full(3, 10, np.int32),
+                              guide=np.array([1.0, f5, f5], np.float32),
+                              perturb=np.full(3, 50.0, np.float32),
+                              stage=np.full(3, G, np.int32), streak=np.array([0, 1, 2], np.int32))
+    benv = wrappers.wrap_for_training(env, initial_levels=saved)
+    ends = env.tables.path[:, :, -1]
+
+    def step(state):
+        info = state.info["env"]
+        xy = ends[info.row, info.variant] + 0.05
+        qpos = state.pipeline_state.qpos.at[0, :2].set(xy[0])  # env 0 past its path end
+        state = state.replace(pipeline_state=state.pipeline_state.replace(qpos=qpos))
+        return benv.step(state, jnp.zeros((3, env.action_size)))
+
+    state = jax.jit(benv.reset)(jax.random.split(jax.random.PRNGKey(0), 3))
+    out = jax.jit(step)(state)
+    assert np.asarray(out.done).tolist() == [1.0, 0.0, 0.0]
+    got = out.info["env"].levels
+    assert np.asarray(got.guide).tolist() == np.asarray([f5, f5, f5], np.float32).tolist()
+    assert np.asarray(got.streak).tolist() == [0, 1, 2]
+    assert np.asarray(got.stage).tolist() == [G, G, G]

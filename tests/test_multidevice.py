@@ -93,6 +93,39 @@ def _child_global_mode() -> dict:
     return {"whole": flat(whole), "shared": flat(shared), "alone": flat(alone)}
 
 
+def _child_rejoin() -> dict:
+    """guide_rejoin_gap under a 2-device pmap vs one device on the whole batch: device 0's
+    four envs sit at 0.65^5, device 1's at f 1 but one; all episodes end."""
+    import jax
+    import jax.numpy as jnp
+
+    from mjx_biped import config as config_lib
+    from mjx_biped import curriculum, wrappers
+    from mjx_biped.config import CurriculumStage, EnvConfig
+
+    cfg = config_lib.with_overrides(EnvConfig(), ["curriculum.guide_rejoin_gap=2"])
+    n, f5 = 8, float(curriculum.guide_at_rung(cfg, jnp.int32(5)))
+    levels = curriculum.Levels(
+        difficulty=jnp.full(n, 10, jnp.int32),
+        guide=jnp.asarray([f5] * 4 + [1.0, 1.0, 1.0, f5], jnp.float32),
+        perturb=jnp.full(n, 50.0, jnp.float32),
+        stage=jnp.full(n, int(CurriculumStage.GUIDE), jnp.int32), streak=jnp.zeros(n, jnp.int32))
+    ended = jnp.ones(n, bool)
+    success = jnp.zeros(n, bool)
+    whole = wrappers.update_rejoin_over_devices(cfg, levels, ended, success)
+
+    def split(x: jax.Array) -> jax.Array:
+        return x.reshape((2, n // 2) + x.shape[1:])
+
+    args = jax.tree_util.tree_map(split, (levels, ended, success))
+    shared = jax.pmap(lambda lv, e, s: wrappers.update_rejoin_over_devices(cfg, lv, e, s, "i"),
+                      axis_name="i")(*args)
+    alone = jax.pmap(lambda lv, e, s: wrappers.update_rejoin_over_devices(cfg, lv, e, s),
+                     axis_name="i")(*args)
+    return {k: np.asarray(v.guide).reshape(-1).tolist()
+            for k, v in (("whole", whole), ("shared", shared), ("alone", alone))} | {"f5": f5}
+
+
 def _child_two_devices(out: pathlib.Path) -> None:
     """Resume a tiny run on two devices from a checkpoint with distinct per-env levels."""
     import jax
@@ -101,7 +134,8 @@ def _child_two_devices(out: pathlib.Path) -> None:
     from mjx_biped import training
     from mjx_biped.env import make_env
 
-    report: dict = {"local_devices": jax.local_device_count(), "global": _child_global_mode()}
+    report: dict = {"local_devices": jax.local_device_count(), "global": _child_global_mode(),
+                    "rejoin": _child_rejoin()}
     cfg = training.resolve_config("flat", TINY, timesteps=TIMESTEPS, on_cpu=True)
     report["errors"] = {}
     for name, overrides in (("envs", ["ppo.num_envs=5", "ppo.batch_size=5"]),
@@ -237,6 +271,16 @@ def test_global_curriculum_is_shared_across_devices(two_devices: dict) -> None:
     assert g["shared"] == g["whole"]
     assert g["whole"]["difficulty"] == [2] * 8
     assert g["alone"]["difficulty"] == [2] * 4 + [1] * 4  # what each device alone would do
+
+
+def test_guide_rejoin_takes_the_whole_batch_median_across_devices(two_devices: dict) -> None:
+    """Five of eight envs at 0.65^5, three (all on device 1) at f 1: over the whole batch
+    the median is 0.65^5 and the three rejoin it, on two devices as on one; device 1 alone
+    (median f 1) would leave them there."""
+    r = two_devices["report"]["rejoin"]
+    f5 = np.float32(r["f5"])
+    assert r["shared"] == r["whole"] == [f5] * 8
+    assert r["alone"] == [f5] * 4 + [1.0, 1.0, 1.0, f5]
 
 
 @pytest.fixture(scope="module")
