@@ -273,8 +273,9 @@ class CurriculumConfig:
     # cleared. The paper trains one env, so its f is the policy's f; with one f per env, an
     # env can be left behind at f = 1 while the rest of the batch reaches f ~0.1, and the
     # policy, adapted to weak guidance, then never earns the streak that would let it out:
-    # on gaps (CPU, RESULTS.md) one or two of 32 envs sat at f 1 for 10M steps, reaching no
-    # path end in 64 evaluation trials at f 1.
+    # on gaps (CPU, RESULTS.md) one or two of 32 envs sat at f 1 through all of stage 2
+    # (4.21M to 9.82M steps and on), where the policy reached no path end in 64 evaluation
+    # trials. Freed (gap 2, two seeds), they did not make the policy walk farther there.
     guide_rejoin_gap: int = 0
     perturb_end: float = 1000.0  # N, p at the end of stage 3 (it starts at perturb.initial_magnitude)
     perturb_steps: int = 10  # linear advances from the initial magnitude to perturb_end
