@@ -86,47 +86,46 @@ def validate(cfg: EnvConfig) -> None:
                         f"perturb.initial_magnitude ({p0})")
     if c.perturb_steps < 1:
         problems.append(f"curriculum.perturb_steps must be >= 1, got {c.perturb_steps}")
-    if c.guide_recover_after < 0:
-        problems.append(f"curriculum.guide_recover_after must be >= 0 (0 = off), got "
-                        f"{c.guide_recover_after}")
-    elif c.guide_recover_after > 0 and c.mode != "per_env":
-        problems.append("curriculum.guide_recover_after works in the per_env mode only, got "
-                        f"mode {c.mode!r}")
-    if c.guide_return_after < 0:
-        problems.append(f"curriculum.guide_return_after must be >= 0 (0 = off), got "
-                        f"{c.guide_return_after}")
-    elif c.guide_return_after > 0:
-        if c.mode != "per_env":
-            problems.append("curriculum.guide_return_after works in the per_env mode only, got "
-                            f"mode {c.mode!r}")
+    for name in ("guide_recover_after", "guide_return_after", "guide_rejoin_gap"):
+        problems += _option_problems(c, name)
+    if c.guide_return_after > 0:
         if not (c.stage2 and c.stage3):
             problems.append("curriculum.guide_return_after needs curriculum.stage2 and stage3 "
                             "(it returns from stage 3 to stage 2)")
-        if c.hold_guide or c.continuous_decay > 0:
-            problems.append("curriculum.guide_return_after needs the per-advance guide decay "
-                            "(hold_guide off, continuous_decay 0)")
         if cfg.guide.initial_level < c.guide_threshold:
             problems.append(f"curriculum.guide_return_after needs guide.initial_level "
                             f"({cfg.guide.initial_level}) >= curriculum.guide_threshold "
                             f"({c.guide_threshold}): there is no guide level to return to")
-    if c.guide_rejoin_gap < 0:
-        problems.append(f"curriculum.guide_rejoin_gap must be >= 0 (0 = off), got "
-                        f"{c.guide_rejoin_gap}")
-    elif c.guide_rejoin_gap > 0:
-        if c.mode != "per_env":
-            problems.append("curriculum.guide_rejoin_gap works in the per_env mode only, got "
-                            f"mode {c.mode!r}")
+    if c.guide_rejoin_gap > 0:
         if not c.stage2:
             problems.append("curriculum.guide_rejoin_gap needs curriculum.stage2 (it moves "
                             "stage-2 guide levels)")
-        if c.hold_guide or c.continuous_decay > 0:
-            problems.append("curriculum.guide_rejoin_gap needs the per-advance guide decay "
-                            "(hold_guide off, continuous_decay 0): it counts decays")
         if cfg.guide.initial_level <= 0:
             problems.append("curriculum.guide_rejoin_gap needs guide.initial_level > 0, got "
                             f"{cfg.guide.initial_level}")
     if problems:
         raise ValueError("; ".join(problems))
+
+
+# The per-env options not in the paper (0 = off), and whether each counts stage-2 decays,
+# which a held or continuously decaying guide does not have.
+_COUNTS_DECAYS = {"guide_recover_after": False, "guide_return_after": True,
+                  "guide_rejoin_gap": True}
+
+
+def _option_problems(c: CurriculumConfig, name: str) -> list[str]:
+    """What every per-env option (_COUNTS_DECAYS) requires: >= 0, and when on, the per-env
+    mode and (if it counts decays) the per-advance guide decay."""
+    value = getattr(c, name)
+    if value < 0:
+        return [f"curriculum.{name} must be >= 0 (0 = off), got {value}"]
+    problems = []
+    if value > 0 and c.mode != "per_env":
+        problems.append(f"curriculum.{name} works in the per_env mode only, got mode {c.mode!r}")
+    if value > 0 and _COUNTS_DECAYS[name] and (c.hold_guide or c.continuous_decay > 0):
+        problems.append(f"curriculum.{name} needs the per-advance guide decay (hold_guide off, "
+                        "continuous_decay 0)")
+    return problems
 
 
 def check_levels(levels: dict[str, np.ndarray], cfg: EnvConfig) -> list[str]:

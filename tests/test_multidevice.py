@@ -60,6 +60,21 @@ def _free_port() -> int:
 # ---- the two-device child ---------------------------------------------------------------
 
 
+def _whole_shared_alone(over_devices, levels, ended, success) -> tuple:
+    """A batch-wide curriculum update `over_devices(levels, ended, success, axis_name)` on
+    one device holding the whole batch, under a 2-device pmap with the axis (shared), and
+    under it without (each device alone on its half)."""
+    import jax
+
+    n = ended.shape[0]
+    whole = over_devices(levels, ended, success, None)
+    args = jax.tree_util.tree_map(lambda x: x.reshape((2, n // 2) + x.shape[1:]),
+                                  (levels, ended, success))
+    shared = jax.pmap(lambda lv, e, s: over_devices(lv, e, s, "i"), axis_name="i")(*args)
+    alone = jax.pmap(lambda lv, e, s: over_devices(lv, e, s, None), axis_name="i")(*args)
+    return whole, shared, alone
+
+
 def _child_global_mode() -> dict:
     """The global curriculum update under a 2-device pmap vs one device on the whole batch."""
     import jax
@@ -78,16 +93,9 @@ def _child_global_mode() -> dict:
     # Device 0's four envs all end with a success, device 1's do not end: half the batch.
     ended = jnp.arange(n) < 4
     success = ended
-    whole = curriculum.update_global(cfg, levels, ended, success)
-
-    def split(x: jax.Array) -> jax.Array:
-        return x.reshape((2, n // 2) + x.shape[1:])
-
-    args = jax.tree_util.tree_map(split, (levels, ended, success))
-    shared = jax.pmap(lambda lv, e, s: wrappers.update_global_over_devices(cfg, lv, e, s, "i"),
-                      axis_name="i")(*args)
-    alone = jax.pmap(lambda lv, e, s: curriculum.update_global(cfg, lv, e, s),
-                     axis_name="i")(*args)
+    whole, shared, alone = _whole_shared_alone(
+        lambda lv, e, s, axis: wrappers.update_global_over_devices(cfg, lv, e, s, axis),
+        levels, ended, success)
     flat = lambda t: {k: np.asarray(v).reshape(-1).tolist()  # noqa: E731
                       for k, v in vars(t).items()}
     return {"whole": flat(whole), "shared": flat(shared), "alone": flat(alone)}
@@ -96,7 +104,6 @@ def _child_global_mode() -> dict:
 def _child_rejoin() -> dict:
     """guide_rejoin_gap under a 2-device pmap vs one device on the whole batch: device 0's
     four envs sit at 0.65^5, device 1's at f 1 but one; all episodes end."""
-    import jax
     import jax.numpy as jnp
 
     from mjx_biped import config as config_lib
@@ -112,16 +119,9 @@ def _child_rejoin() -> dict:
         stage=jnp.full(n, int(CurriculumStage.GUIDE), jnp.int32), streak=jnp.zeros(n, jnp.int32))
     ended = jnp.ones(n, bool)
     success = jnp.zeros(n, bool)
-    whole = wrappers.update_rejoin_over_devices(cfg, levels, ended, success)
-
-    def split(x: jax.Array) -> jax.Array:
-        return x.reshape((2, n // 2) + x.shape[1:])
-
-    args = jax.tree_util.tree_map(split, (levels, ended, success))
-    shared = jax.pmap(lambda lv, e, s: wrappers.update_rejoin_over_devices(cfg, lv, e, s, "i"),
-                      axis_name="i")(*args)
-    alone = jax.pmap(lambda lv, e, s: wrappers.update_rejoin_over_devices(cfg, lv, e, s),
-                     axis_name="i")(*args)
+    whole, shared, alone = _whole_shared_alone(
+        lambda lv, e, s, axis: wrappers.update_rejoin_over_devices(cfg, lv, e, s, axis),
+        levels, ended, success)
     return {k: np.asarray(v.guide).reshape(-1).tolist()
             for k, v in (("whole", whole), ("shared", shared), ("alone", alone))} | {"f5": f5}
 
