@@ -13,7 +13,7 @@ Where things go (all under --results, default results/):
   runs/<terrain>/<preset>-s<seed>/   the train.py run directories (large; not committed)
   records/<terrain>__<preset>__s<seed>__d<d>__p<p>.json
                                      one evaluation each: the numbers, the training steps and
-                                     wall-clock, card, commit, and the commands (committed)
+                                     wall-clock, cards, commit, and the commands (committed)
   curves/<terrain>-<preset>-s<seed>.png   the run's training curve with its stage marks
   PAPER.md                           every table, our number beside the paper's, rendered
                                      from all records present (so sessions add up)
@@ -171,13 +171,6 @@ def commit_id() -> str:
         return "unknown"
 
 
-def _card() -> str:
-    import jax
-
-    device = jax.devices()[0]
-    return getattr(device, "device_kind", str(device))
-
-
 def _write_json(path: pathlib.Path, data: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
@@ -295,7 +288,8 @@ def evaluate_row(layout: Layout, kind: str, row: Row, seed: int, trials: int,
         "env_steps": step, "train_wall_s": float(meta.get("wall_s", 0.0)),
         "train_steps_per_s": _mean_sps(metrics),
         "num_envs": cfg.ppo.num_envs, "depth": cfg.env.depth.enabled,
-        "card": _card(), "commit": commit_id(),
+        "card": training.device_kind(),
+        "train_cards": meta.get("cards", [training.UNRECORDED_CARD]), "commit": commit_id(),
         "date": datetime.date.today().isoformat(),
         "command": command,
         "train_command": (f"python train.py --terrain {kind} --ablation {row.preset} "
@@ -328,6 +322,18 @@ def load_records(layout: Layout) -> list[dict]:
     return [json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))] if folder.is_dir() else []
 
 
+def _blind(records: list[dict]) -> str:
+    """" blind" (or " k of n blind") where a cell's runs lacked the depth camera.
+
+    The paper's policies see the depth image; a cell trained without it (the state and the
+    path command only) answers another question, so the table says so where the number is.
+    """
+    n = sum(1 for r in records if r.get("depth") is False)
+    if n == 0:
+        return ""
+    return " blind" if n == len(records) else f" {n} of {len(records)} blind"
+
+
 def _cell(records: list[dict]) -> str:
     """Our number for one cell: one seed as "m [lo, hi]", several as "mean +- sd (n seeds)"."""
     if not records:
@@ -335,8 +341,19 @@ def _cell(records: list[dict]) -> str:
     values = [r["distance_pct"] for r in records]
     if len(values) == 1:
         lo, hi = records[0]["distance_pct_ci95"]
-        return f"{values[0]:.1f} [{lo:.1f}, {hi:.1f}]"
-    return f"{np.mean(values):.1f} +- {np.std(values, ddof=1):.1f} ({len(values)} seeds)"
+        return f"{values[0]:.1f} [{lo:.1f}, {hi:.1f}]{_blind(records)}"
+    return (f"{np.mean(values):.1f} +- {np.std(values, ddof=1):.1f} ({len(values)} seeds)"
+            f"{_blind(records)}")
+
+
+def _camera(record: dict) -> str:
+    return {True: "depth", False: "blind"}.get(record.get("depth"), "-")
+
+
+def _cards(record: dict) -> str:
+    """The cards that trained a record's run, then the one that evaluated it."""
+    trained = ", ".join(record.get("train_cards") or ["unrecorded"])
+    return f"{trained} / {record['card']}"
 
 
 def render_report(records: list[dict]) -> str:
@@ -349,8 +366,9 @@ def render_report(records: list[dict]) -> str:
         "edit by hand. Each cell: ours (one seed: mean percentage of the path travelled with its",
         "95% interval over the trials; several seeds: mean +- standard deviation over seeds)",
         "and, in parentheses, the paper's (500 trials, d10 unless the row says). A `-` has not",
-        "been run yet. How each number was made (trials, seed, steps, wall-clock, card, commit,",
-        "command) is listed under the tables.",
+        "been run yet. A cell marked `blind` was trained without the depth camera (the state",
+        "and the path command only), which the paper's policies had. How each number was made",
+        "(trials, seed, steps, wall-clock, cards, commit, command) is listed under the tables.",
         "",
     ]
     titles = {"ablations": "Curriculum ablations (d10, no perturbation)",
@@ -370,16 +388,18 @@ def render_report(records: list[dict]) -> str:
             lines.append(f"| {row.label} | " + " | ".join(cells) + " |")
         lines.append("")
     lines += ["## How each number was made", "",
-              "| terrain | preset | seed | eval | trials | env steps | train wall-clock | "
-              "train steps/s | card | commit | date | command |",
-              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+              "| terrain | preset | seed | camera | envs | eval | trials | env steps | "
+              "train wall-clock | train steps/s | cards (train / eval) | commit | date | command |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in records:
         sps = f"{r['train_steps_per_s']:,.0f}" if r.get("train_steps_per_s") else "-"
         lines.append(
-            f"| {r['terrain']} | {r['preset']} | {r['seed']} | d{r['difficulty']}"
+            f"| {r['terrain']} | {r['preset']} | {r['seed']} | "
+            f"{_camera(r)} | {r.get('num_envs', '-')} | "
+            f"d{r['difficulty']}"
             + (f", +-{r['perturb']:g} N" if r["perturb"] else "")
             + f" | {r['trials']} | {r['env_steps']:,} | {r['train_wall_s'] / 60:.1f} min | {sps}"
-            f" | {r['card']} | {r['commit']} | {r['date']} | `{r['command']}` |")
+            f" | {_cards(r)} | {r['commit']} | {r['date']} | `{r['command']}` |")
     curves = sorted({(r["terrain"], r["preset"], r["seed"]) for r in records})
     if curves:
         lines += ["", "## Training curves (stage marks: where each curriculum stage ended)", ""]
@@ -449,6 +469,7 @@ def export_policy(layout: Layout, kind: str, seed: int, policies: pathlib.Path,
             "terrain": kind, "preset": POLICY_PRESET, "seed": seed, "env_steps": step,
             "params_digest": meta["params_digest"], "train_wall_s": main["train_wall_s"],
             "num_envs": main["num_envs"], "depth": main["depth"], "card": main["card"],
+            "train_cards": main.get("train_cards", [training.UNRECORDED_CARD]),
             "trained_at_commit": main["commit"], "exported_at_commit": commit_id(),
             "date": datetime.date.today().isoformat(), "source_run": str(run_dir),
             "eval_command": f"python eval.py {out}",
@@ -500,9 +521,9 @@ def _walk_picture(folder: pathlib.Path, kind: str, main: dict, say: Callable[[st
 def policies_table(policies: pathlib.Path, base: pathlib.Path = pathlib.Path(".")) -> str:
     """The README's table of the committed policies, from their policy.json files (pictures
     linked relative to `base`, the README's folder)."""
-    lines = ["| terrain | d10 distance % (95% CI), trials | paper | success | env steps | "
-             "train wall-clock | card | frames |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines = ["| terrain | camera | d10 distance % (95% CI), trials | paper | success | "
+             "env steps | train wall-clock | cards (train / eval) | frames |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for path in sorted(policies.glob("*/policy.json")):
         p = json.loads(path.read_text())
         main = _main_record(p["evaluations"])
@@ -513,9 +534,10 @@ def policies_table(policies: pathlib.Path, base: pathlib.Path = pathlib.Path("."
         link = pathlib.Path(os.path.relpath(walk.resolve(), base.resolve())).as_posix()
         pic = f"![{p['terrain']}]({link})" if walk.exists() else "-"
         lines.append(
-            f"| {p['terrain']} | {main['distance_pct']:.1f} ({lo:.1f}-{hi:.1f}), "
+            f"| {p['terrain']} | {_camera(p)} | "
+            f"{main['distance_pct']:.1f} ({lo:.1f}-{hi:.1f}), "
             f"{main['trials']} | {main['paper_distance_pct']} | {main['success_rate']:.2f} | "
-            f"{p['env_steps']:,} | {p['train_wall_s'] / 60:.1f} min | {p['card']} | {pic} |")
+            f"{p['env_steps']:,} | {p['train_wall_s'] / 60:.1f} min | {_cards(p)} | {pic} |")
     return "\n".join(lines)
 
 

@@ -224,6 +224,26 @@ def validate(cfg: TrainConfig) -> TrainConfig:
     return cfg
 
 
+def device_kind() -> str:
+    """The accelerator's name as JAX reports it ("NVIDIA H100 80GB HBM3", "cpu")."""
+    device = jax.devices()[0]
+    return getattr(device, "device_kind", str(device))
+
+
+UNRECORDED_CARD = "unrecorded"  # a call before checkpoints kept their cards (2026-12-21)
+
+
+def trained_on(meta: dict | None, now: str) -> list[str]:
+    """The cards a run has trained on, in order of first use, this call's `now` included.
+
+    A resumed run may change cards between calls (an H100, then an H200); a figure of its
+    wall-clock or steps/s mixes them, so its record names them all. A checkpoint written
+    before the list was kept starts it with UNRECORDED_CARD rather than guess.
+    """
+    cards = list(meta.get("cards", [UNRECORDED_CARD])) if meta is not None else []
+    return cards if now in cards else [*cards, now]
+
+
 def training_devices(cfg: TrainConfig) -> tuple[int, int]:
     """(local devices this process trains on, processes): Brax PPO's data-parallel layout."""
     local = jax.local_device_count()
@@ -1075,6 +1095,7 @@ class _Run:
         self.captured: dict[str, np.ndarray] = {}
         self.episode: dict[str, float] = {}
         self.wall0 = float(checkpoint["meta"].get("wall_s", 0.0)) if checkpoint else 0.0
+        self.cards = trained_on(checkpoint["meta"] if checkpoint else None, device_kind())
         run.root.mkdir(parents=True, exist_ok=True)
         # New, or changed by resume (extended, or older keys filled in with their legacy values).
         if checkpoint is None or load_config(run.config) != cfg:
@@ -1198,6 +1219,7 @@ class _Run:
         plan = self.plan
         return {
             "format": CHECKPOINT_FORMAT, "step": step, "time": _now(), "wall_s": wall,
+            "cards": self.cards,
             "total_steps": plan.total, "epochs": plan.epochs,
             "steps_per_epoch": plan.steps_per_epoch,
             "steps_per_training_step": plan.steps_per_training_step,
@@ -1227,7 +1249,7 @@ class _Run:
         digest = params_digest(params)
         saved = self.checkpoint["meta"]["params_digest"]
         line = {"step": step, "time": _now(), "checkpoint_digest": saved,
-                "restored_digest": digest, "equal": digest == saved}
+                "restored_digest": digest, "equal": digest == saved, "card": device_kind()}
         with open(self.run.resumes, "a") as f:
             f.write(json.dumps(line) + "\n")
 

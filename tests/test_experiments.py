@@ -38,11 +38,12 @@ def test_rows_share_trained_runs() -> None:
 
 
 def _record(kind: str, preset: str, seed: int, pct: float, label: str = "Stages 1, 2 and 3",
-            difficulty: int = 10, perturb: float = 0.0) -> dict:
+            difficulty: int = 10, perturb: float = 0.0, depth: bool = True) -> dict:
     return {"label": label, "terrain": kind, "preset": preset, "seed": seed,
             "difficulty": difficulty, "perturb": perturb, "trials": 500, "distance_pct": pct,
             "distance_pct_ci95": [pct - 1.0, pct + 1.0], "env_steps": 1_000_000,
             "train_wall_s": 600.0, "train_steps_per_s": 250_000.0, "card": "NVIDIA H100",
+            "train_cards": ["NVIDIA H100"], "num_envs": 4096, "depth": depth,
             "commit": "abc1234", "date": "2026-12-14", "command": "python -m x main"}
 
 
@@ -63,7 +64,30 @@ def test_report_puts_ours_beside_the_papers() -> None:
     assert "40.0 [39.0, 41.0] (45.6)" in pert
     # the d10 record does not leak into the perturbation or difficulty tables
     assert "61.2" not in pert and "61.2" not in text.split("## Stages 1-3 at other")[1].split("##")[0]
-    assert text.count("| NVIDIA H100 | abc1234 |") == 4  # how each number was made
+    assert text.count("| NVIDIA H100 / NVIDIA H100 | abc1234 |") == 4  # how each was made
+    assert text.count("| full | 0 | depth | 4096 | d10 |") == 2
+
+
+def test_report_marks_cells_trained_blind_and_every_card() -> None:
+    """A cell trained without the camera says so beside its number (the paper's saw depth),
+    and a run resumed on another card names both cards before the evaluating one."""
+    blind = _record("flat", "full", 0, 100.0, depth=False)
+    blind["train_cards"] = ["NVIDIA H100 80GB HBM3", "NVIDIA H200"]
+    blind["card"] = "NVIDIA H200"
+    records = [blind, _record("stairs", "full", 0, 50.0, depth=False),
+               _record("stairs", "full", 1, 60.0), _record("gaps", "full", 0, 70.0)]
+    main = experiments.render_report(records).split("## The row to beat")[1].split("##")[0]
+    row = next(line for line in main.splitlines() if line.startswith("| Stages 1, 2 and 3"))
+    by_kind = dict(zip(terrain.TERRAINS, [c.strip() for c in row.strip("|").split("|")][1:]))
+    assert by_kind["flat"] == "100.0 [99.0, 101.0] blind (99.9)"
+    assert by_kind["stairs"] == "55.0 +- 7.1 (2 seeds) 1 of 2 blind (57.6)"
+    assert by_kind["gaps"] == "70.0 [69.0, 71.0] (72.3)"  # with the camera: no mark
+    text = experiments.render_report(records)
+    assert "| flat | full | 0 | blind | 4096 | d10 |" in text
+    assert "| NVIDIA H100 80GB HBM3, NVIDIA H200 / NVIDIA H200 |" in text
+    old = {k: v for k, v in blind.items() if k not in ("train_cards", "depth", "num_envs")}
+    assert "| flat | full | 0 | - | - | d10 |" in experiments.render_report([old])
+    assert "| unrecorded / NVIDIA H200 |" in experiments.render_report([old])
     assert "curves/stairs-full-s0.png" in text
 
 

@@ -156,6 +156,18 @@ def test_smoke_run_directory(run: dict) -> None:
         tag for tag, _, _ in scalars}
 
 
+def test_a_run_names_every_card_it_trained_on() -> None:
+    """A resume on another card adds it; the same card is not repeated; an old checkpoint
+    without the list says its earlier calls went unrecorded rather than guess."""
+    assert training.trained_on(None, "NVIDIA H100") == ["NVIDIA H100"]
+    h100 = {"cards": ["NVIDIA H100"]}
+    assert training.trained_on(h100, "NVIDIA H100") == ["NVIDIA H100"]
+    assert training.trained_on(h100, "NVIDIA H200") == ["NVIDIA H100", "NVIDIA H200"]
+    both = {"cards": ["NVIDIA H100", "NVIDIA H200"]}
+    assert training.trained_on(both, "NVIDIA H100") == ["NVIDIA H100", "NVIDIA H200"]
+    assert training.trained_on({}, "cpu") == [training.UNRECORDED_CARD, "cpu"]
+
+
 def test_kill_and_resume_continues(run: dict) -> None:
     """After a SIGKILL: the step count continues from the checkpoint, params restored exactly."""
     d, killed = run["dir"], run["killed"]
@@ -172,6 +184,8 @@ def test_kill_and_resume_continues(run: dict) -> None:
     ours = training.params_digest(training.params_from_checkpoint(raw, cfg, meta))
     assert resumes[0]["restored_digest"] == ours == meta["params_digest"]
     assert resumes[0]["equal"] is True
+    # Both calls ran here, so the run names this one card, once; the resume line names it.
+    assert meta["cards"] == [training.device_kind()] == [resumes[0]["card"]]
 
     # Metrics continue from the checkpoint: each report once, in order, to the same total.
     steps = [r["step"] for r in _metrics(d)]
