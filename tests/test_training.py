@@ -583,7 +583,9 @@ def test_experiments_evaluate_and_report_a_finished_run(run: dict, tmp_path: pat
     assert experiments.update_readme(readme, experiments.policies_table(policies, tmp_path))
     text = readme.read_text()
     assert "old" not in text and text.endswith("tail\n")
-    assert f"| flat | {rec['distance_pct']:.1f} (" in text and "(policies/flat/walk.png)" in text
+    camera = "depth" if rec["depth"] else "blind"
+    assert f"| flat | {camera} | {rec['distance_pct']:.1f} (" in text
+    assert "(policies/flat/walk.png)" in text
     assert experiments.export_policy(layout, "flat", 0, policies, said.append)  # replaces
     assert len(list(policies.iterdir())) == 1
 
