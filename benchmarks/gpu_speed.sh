@@ -60,7 +60,7 @@ stage train "${TRAIN_LIMIT:-420}" python benchmarks/train_throughput.py --batch 
 BF16="ppo.network_dtype=bfloat16"
 CNN="ppo.cnn.strides=2,2,2 ppo.cnn.pool=none"
 BIG="ppo.batch_size=1024 ppo.num_minibatches=8"
-stage profile "${PROFILE_LIMIT:-200}" python benchmarks/profile_step.py --batch 8192 \
+stage profile "${PROFILE_LIMIT:-360}" python benchmarks/profile_step.py --batch 8192 \
   --update-setting "" --update-setting "$BF16" --update-setting "$CNN" \
   --update-setting "$BIG" --update-setting "ppo.num_updates_per_batch=2" \
   --update-setting "$BF16 $CNN $BIG" --json "$OUT/profile_gpu.json"

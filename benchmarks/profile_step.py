@@ -11,6 +11,16 @@ mean time of `--inner` back-to-back calls):
                  by the image period (6 control steps at 20 Hz) for its per-step cost
   depth: terrain march, depth: robot rays
                  its two halves alone (the rays' origins and directions included in each)
+  depth: respawn renders
+                 the training wrapper's off-tick images for envs that respawned between
+                 ticks (`depth.respawn_budget` of them gathered, rendered and scattered
+                 back), per control step as if some env respawned on every off-tick step
+                 (at thousands of envs with 600-900-step episodes, about 10 do per step)
+  env step, depth on
+                 the wrapper's control step with the camera on, timed over one image period
+                 (6 steps: one batch-wide tick, 5 off-ticks) and divided by it; against the
+                 env step (depth off) it is the camera's whole cost in the wrapper, which
+                 the image and the respawn renders should account for
   policy         the policy network's forward pass (state MLP + depth CNN) per step
   PPO update     one minibatch gradient step (Brax's PPO loss, its gradient, clip + Adam)
                  on a minibatch of ppo.batch_size x ppo.unroll_length transitions with
@@ -42,7 +52,7 @@ import statistics
 import sys
 import time
 from types import SimpleNamespace
-from typing import Any, Callable
+from typing import Any, Callable, Iterator
 
 import functools
 
@@ -145,7 +155,9 @@ def setting_label(setting: str) -> str:
 def profile(kind: str, batch: int, inner: int, repeats: int, warm_steps: int,
             update_inner: int = 2,
             update_settings: tuple[str, ...] | list[str] = DEFAULT_UPDATE_SETTINGS,
-            env_overrides: tuple[str, ...] | list[str] = ()) -> list[dict]:
+            env_overrides: tuple[str, ...] | list[str] = ()) -> Iterator[dict]:
+    """The rows one by one, as each part is timed (the env step first: the others' shares
+    are of it), so a caller can keep the rows done when a time limit cuts the run."""
     from mjx_biped import config as C
     from mjx_biped import make_env, wrappers
 
@@ -203,6 +215,15 @@ def profile(kind: str, batch: int, inner: int, repeats: int, warm_steps: int,
             return sensing.robot_ray_distances(m, x, origin, dirs, env.cfg.depth.robot_groups)
         return jax.vmap(one)(d)
 
+    seeing = wrappers.wrap_for_training(env)  # the same env with its camera on
+    seen = jax.block_until_ready(jax.jit(lambda s: jax.lax.fori_loop(
+        0, warm_steps, lambda _, x: seeing.step(x, zero), s))(
+            jax.jit(seeing.reset)(jax.random.split(jax.random.PRNGKey(0), batch))))
+    everyone = jnp.ones((batch,), bool)  # the budget's worth of envs respawned
+
+    def period(s):  # one image period of wrapper steps: a tick and its off-ticks
+        return jax.lax.fori_loop(0, image_period, lambda _, x: seeing.step(x, zero), s)
+
     parts = [
         ("env step", lambda s: wrapped.step(s, zero), state, 1.0),
         ("physics", physics, data, 1.0),
@@ -212,6 +233,9 @@ def profile(kind: str, batch: int, inner: int, repeats: int, warm_steps: int,
         ("depth image", depth, data, 1.0 / image_period),
         ("depth: terrain march", depth_terrain, data, 1.0 / image_period),
         ("depth: robot rays", depth_robot, data, 1.0 / image_period),
+        ("depth: respawn renders", lambda s: seeing._render_respawned(s, everyone), seen,
+         (image_period - 1) / image_period),
+        ("env step, depth on", period, seen, 1.0 / image_period),
     ]
     for setting in update_settings:
         tcfg = C.with_overrides(TrainConfig(), update_overrides(setting))
@@ -225,16 +249,14 @@ def profile(kind: str, batch: int, inner: int, repeats: int, warm_steps: int,
         parts += [("policy" + label, policy, obs, 1.0, inner),
                   ("PPO update" + label, update, (*update_arg, transitions), update_per_step,
                    update_inner)]
-    rows = []
+    step_ms = None
     for name, fn, arg, per_step, *calls in parts:
         compile_s, sec = _timed(fn, arg, calls[0] if calls else inner, repeats)
-        rows.append({"part": name, "batch": batch, "compile_s": compile_s,
-                     "ms_per_call": 1e3 * sec, "calls_per_control_step": per_step,
-                     "ms_per_control_step": 1e3 * sec * per_step})
-    step_ms = rows[0]["ms_per_control_step"]
-    for r in rows:
-        r["share_of_env_step"] = r["ms_per_control_step"] / step_ms
-    return rows
+        ms = 1e3 * sec * per_step
+        step_ms = ms if step_ms is None else step_ms
+        yield {"part": name, "batch": batch, "compile_s": compile_s, "ms_per_call": 1e3 * sec,
+               "calls_per_control_step": per_step, "ms_per_control_step": ms,
+               "share_of_env_step": ms / step_ms}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -289,15 +311,14 @@ def main(argv: list[str] | None = None) -> int:
     print(json.dumps(meta), flush=True)
     rows = []
     for batch in args.batch:
-        group = profile(args.terrain, batch, args.inner, args.repeats, args.warm_steps,
-                        args.update_inner, settings, args.overrides)
-        for r in group:
-            print(f"{r['part']:>21} batch {batch:>6}: {r['ms_per_control_step']:9.3f} ms per "
+        for r in profile(args.terrain, batch, args.inner, args.repeats, args.warm_steps,
+                         args.update_inner, settings, args.overrides):
+            print(f"{r['part']:>22} batch {batch:>6}: {r['ms_per_control_step']:9.3f} ms per "
                   f"control step ({100 * r['share_of_env_step']:5.1f}% of the env step; "
                   f"compile {r['compile_s']:.1f} s)", flush=True)
-        rows += group
-        if args.json:
-            throughput.write_rows(args.json, meta, rows)
+            rows.append(r)
+            if args.json:  # after every row: a run cut off by its limit keeps what it timed
+                throughput.write_rows(args.json, meta, rows)
     return 0
 
 
