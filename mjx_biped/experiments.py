@@ -352,7 +352,9 @@ def _camera(record: dict) -> str:
 
 def _cards(record: dict) -> str:
     """The cards that trained a record's run, then the one that evaluated it."""
-    trained = ", ".join(record.get("train_cards") or ["unrecorded"])
+    from mjx_biped import training
+
+    trained = ", ".join(record.get("train_cards") or [training.UNRECORDED_CARD])
     return f"{trained} / {record['card']}"
 
 
