@@ -123,10 +123,10 @@ def bench_humanoid(batch: int, n_steps: int, repeats: int, random: bool) -> dict
 def run_meta() -> dict:
     """What every benchmark's JSON records about the run: card, date, commit, command."""
     from mjx_biped.experiments import commit_id
+    from mjx_biped.training import device_kind
 
-    device = jax.devices()[0]
     return {
-        "device": getattr(device, "device_kind", str(device)),
+        "device": device_kind(),
         "backend": jax.default_backend(),
         "date": time.strftime("%Y-%m-%d"),
         "commit": commit_id(),

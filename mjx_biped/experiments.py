@@ -323,7 +323,8 @@ def load_records(layout: Layout) -> list[dict]:
 
 
 def _blind(records: list[dict]) -> str:
-    """" blind" (or " k of n blind") where a cell's runs lacked the depth camera.
+    """The mark after a cell's number where its runs lacked the depth camera: ' blind', or
+    ' k of n blind' when only some seeds did ('' when none).
 
     The paper's policies see the depth image; a cell trained without it (the state and the
     path command only) answers another question, so the table says so where the number is.
