@@ -155,6 +155,24 @@ def test_experiment_pair_call(fake_bin: dict[str, str], tmp_path: pathlib.Path) 
     assert not (out / "results.tgz").exists()
 
 
+def test_experiment_terrains_call(fake_bin: dict[str, str], tmp_path: pathlib.Path) -> None:
+    # One cell per terrain at once, each into results-<terrain>/ and its own packed archive.
+    calls = _run("gpu_experiment_terrains.sh", fake_bin, ["ppo.num_envs=256", "num_evals=40"],
+                 tmp_path, TERRAINS="gaps stairs", BUDGET="420", TABLES="main", TRIALS="128")
+    assert len(calls) == 2 and all(c[:2] == ["-m", "mjx_biped.experiments"] for c in calls)
+    for c in calls:
+        _check_experiments(c[2:])
+        assert c[-2:] == ["ppo.num_envs=256", "num_evals=40"]
+        assert c[c.index("--trials") + 1] == "128"
+    by_folder = {c[c.index("--results") + 1]: c for c in calls}
+    assert set(by_folder) == {"results-gaps", "results-stairs"}
+    for kind in ("gaps", "stairs"):
+        c = by_folder[f"results-{kind}"]
+        assert c[c.index("--terrain") + 1] == kind
+        names = _members(pathlib.Path(fake_bin["OUT"]) / f"results-{kind}.tgz")
+        assert f"results-{kind}/experiment-{kind}.log" in names
+
+
 def test_a_short_first_learning_call_skips_training(fake_bin: dict[str, str],
                                                     tmp_path: pathlib.Path) -> None:
     # 300 s of device time: a training run would be compile only, so none starts.

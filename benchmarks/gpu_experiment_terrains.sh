@@ -1,0 +1,37 @@
+#!/usr/bin/env bash
+# One experiments cell per terrain, side by side on one GPU in one device call: terrain T
+# trains (or resumes) into results-T/ with the same overrides, each process given an equal
+# share of FRACTION of the GPU's memory, and each folder is packed into $OUT/results-T.tgz
+# (only the latest checkpoint of a run, so the next call can resume it when every
+# results-T/ is carried back). At 256 envs one training run leaves most of an H100 idle
+# (launch-bound small kernels), so several cells cost little more device time than one; the
+# steps/s each logs are shared-GPU figures, not throughput benchmarks.
+#
+#   TERRAINS="gaps hurdles stairs steps" BUDGET=420 TABLES=main TRIALS=128 \
+#     MJX_BIPED_COMMIT=$(git rev-parse --short HEAD) \
+#     bash benchmarks/gpu_experiment_terrains.sh ppo.num_envs=256 num_evals=40
+#
+# Trailing KEY=VALUE words are TrainConfig overrides for new runs, the same for every cell.
+set -u
+: "${OUT:?set OUT to the output folder}"
+: "${TERRAINS:?set TERRAINS to the terrains to train, e.g. \"gaps stairs\"}"
+FRACTION=${FRACTION:-0.9}
+here=$(dirname "$0")
+# shellcheck disable=SC2086  # TERRAINS is a list of words
+n=$(echo $TERRAINS | wc -w)
+share=$(awk -v f="$FRACTION" -v n="$n" 'BEGIN { printf "%.3f", f / n }')
+logs=$(mktemp -d)
+pids=()
+for t in $TERRAINS; do
+  TERRAIN=$t XLA_PYTHON_CLIENT_MEM_FRACTION=$share RESULTS=results-$t PACK="$OUT/results-$t.tgz" \
+    bash "$here/gpu_experiment.sh" "$@" > "$logs/$t.txt" 2>&1 &
+  pids+=($!)
+done
+i=0
+for t in $TERRAINS; do
+  wait "${pids[$i]}"; echo "cell $t rc=$? (memory share $share)"
+  i=$((i + 1))
+done
+for t in $TERRAINS; do
+  echo "== $t"; tail -n 8 "$logs/$t.txt"
+done
