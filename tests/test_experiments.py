@@ -5,6 +5,7 @@
 
 from __future__ import annotations
 
+import json
 import pathlib
 
 import pytest
@@ -186,3 +187,27 @@ def test_a_run_without_a_finished_checkpoint_starts_afresh(tmp_path: pathlib.Pat
     aside = [p for p in run.parent.iterdir() if p.name.startswith("full-s0.unfinished-")]
     assert len(aside) == 1 and (aside[0] / "config.json").exists()
     assert "starting the run afresh" in said[-1]
+
+
+def test_committed_policies_are_whole() -> None:
+    """Every policies/<terrain>/ on main loads as the README says: its checkpoint is the
+    step and parameters policy.json names, its config is the terrain's, and the README's
+    policy table is the one its policy.json files give."""
+    from mjx_biped import training
+
+    repo = pathlib.Path(__file__).resolve().parent.parent
+    folders = sorted(p.parent for p in (repo / "policies").glob("*/policy.json"))
+    assert folders, "no committed policies"
+    for folder in folders:
+        policy = json.loads((folder / "policy.json").read_text())
+        assert policy["terrain"] == folder.name
+        _, levels, meta = training.read_checkpoint(folder)
+        assert meta["step"] == policy["env_steps"]
+        assert meta["params_digest"] == policy["params_digest"]
+        cfg = training.load_config(folder / "config.json")
+        assert cfg.env.terrain.kind == folder.name and cfg.env.depth.enabled == policy["depth"]
+        main = experiments._main_record(policy["evaluations"])
+        assert main is not None and main["trials"] == experiments.PAPER_TRIALS
+    text = (repo / "README.md").read_text()
+    table = text.split(experiments.README_BEGIN, 1)[1].split(experiments.README_END, 1)[0]
+    assert table.strip() == experiments.policies_table(repo / "policies", repo).strip()
