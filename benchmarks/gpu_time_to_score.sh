@@ -17,7 +17,12 @@ TARGET=${TARGET:-57.6}
 ABLATION=${ABLATION:-full}
 EVAL_TABLES=${EVAL_TABLES:-main}
 RESULTS=${RESULTS:-results}
-RUN="$RESULTS/runs/$TERRAIN/$ABLATION-s0"
+# The experiments layout names a run without the depth camera <ablation>-blind-s0.
+TAG=""
+for word in "$@"; do
+  case "$word" in env.depth.enabled=false|env.depth.enabled=False) TAG="-blind" ;; esac
+done
+RUN="$RESULTS/runs/$TERRAIN/$ABLATION$TAG-s0"
 mkdir -p "$RESULTS"
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$RESULTS/gpu.txt" 2>&1
 timeout $((BUDGET + 100)) python benchmarks/time_to_score.py --terrain "$TERRAIN" \

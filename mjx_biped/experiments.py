@@ -10,13 +10,21 @@ evaluated (difficulty, perturbation). Rows that share a preset share its trained
 "Stages 1, 2 and 3" policy serves the main table, the +-1000 N table and the d1/d8/d12 rows.
 
 Where things go (all under --results, default results/):
-  runs/<terrain>/<preset>-s<seed>/   the train.py run directories (large; not committed)
-  records/<terrain>__<preset>__s<seed>__d<d>__p<p>.json
+  runs/<terrain>/<preset>[-blind]-s<seed>/   the train.py run directories (large; not committed)
+  records/<terrain>__<preset>__s<seed>__d<d>__p<p>[__blind].json
                                      one evaluation each: the numbers, the training steps and
                                      wall-clock, cards, commit, and the commands (committed)
-  curves/<terrain>-<preset>-s<seed>.png   the run's training curve with its stage marks
+  curves/<terrain>-<preset>[-blind]-s<seed>.png   the run's training curve with its stage marks
   PAPER.md                           every table, our number beside the paper's, rendered
                                      from all records present (so sessions add up)
+
+The camera is part of a run's name: a run with the depth camera (the paper's setting) has
+none, one without it (`env.depth.enabled=false`, the state and the path command only: the
+CPU profile's default) is `-blind`, so one results folder holds both for a cell. A training
+call trains the camera its config has (overrides and, on a CPU, the CPU profile). With
+`--no-train`, and for `export`, the runs of every camera present are used, or only the one
+an `env.depth.enabled=...` word names; `export` takes the depth run before the blind one.
+PAPER.md shows a cell's depth records where it has any, else its blind ones (marked).
 
 `export` copies the latest checkpoint of each terrain's "Stages 1, 2 and 3" run (preset full,
 the first --seeds) into policies/<terrain>/ (config.json, the checkpoint, metrics, curve,
@@ -119,6 +127,25 @@ class ExperimentError(ValueError):
     """Bad input to the experiments command (printed as one line, exit code 2)."""
 
 
+DEPTH, BLIND = "depth", "blind"
+CAMERAS = (DEPTH, BLIND)  # the preference order of export and of PAPER.md's cells
+
+
+def camera_of(cfg: Any) -> str:
+    """A TrainConfig's camera: "depth" (the paper's policies) or "blind" (no depth image)."""
+    return DEPTH if cfg.env.depth.enabled else BLIND
+
+
+def named_camera(overrides: list[str]) -> str | None:
+    """The camera an `env.depth.enabled=...` override names (the last one wins); None if none."""
+    from mjx_biped import config as config_lib
+
+    named = [w for w in overrides if w.split("=", 1)[0].strip() == "env.depth.enabled"]
+    if not named:
+        return None
+    return camera_of(config_lib.with_overrides(config_lib.TrainConfig(), named[-1:]))
+
+
 # --------------------------------------------------------------------------------------
 # Where things live.
 
@@ -129,15 +156,24 @@ class Layout:
 
     root: pathlib.Path
 
-    def run(self, kind: str, preset: str, seed: int) -> pathlib.Path:
-        return self.root / "runs" / kind / f"{preset}-s{seed}"
+    @staticmethod
+    def _name(preset: str, seed: int, camera: str) -> str:
+        return f"{preset}-s{seed}" if camera == DEPTH else f"{preset}-{camera}-s{seed}"
 
-    def record(self, kind: str, row: Row, seed: int) -> pathlib.Path:
+    def run(self, kind: str, preset: str, seed: int, camera: str = DEPTH) -> pathlib.Path:
+        return self.root / "runs" / kind / self._name(preset, seed, camera)
+
+    def record(self, kind: str, row: Row, seed: int, camera: str = DEPTH) -> pathlib.Path:
+        tag = "" if camera == DEPTH else f"__{camera}"
         return self.root / "records" / (
-            f"{kind}__{row.preset}__s{seed}__d{row.difficulty}__p{row.perturb:g}.json")
+            f"{kind}__{row.preset}__s{seed}__d{row.difficulty}__p{row.perturb:g}{tag}.json")
 
-    def curve(self, kind: str, preset: str, seed: int) -> pathlib.Path:
-        return self.root / "curves" / f"{kind}-{preset}-s{seed}.png"
+    def curve(self, kind: str, preset: str, seed: int, camera: str = DEPTH) -> pathlib.Path:
+        return self.root / "curves" / f"{kind}-{self._name(preset, seed, camera)}.png"
+
+    def cameras(self, kind: str, preset: str, seed: int) -> list[str]:
+        """The cameras whose run of (kind, preset, seed) exists here, depth first."""
+        return [c for c in CAMERAS if self.run(kind, preset, seed, c).exists()]
 
     @property
     def paper(self) -> pathlib.Path:
@@ -193,25 +229,29 @@ def _setting(cfg: Any, key: str) -> Any:
     return cfg
 
 
-def config_conflicts(layout: Layout, kind: str, preset: str, seed: int, overrides: list[str],
-                     num_envs: int | None) -> list[str]:
+def config_conflicts(layout: Layout, kind: str, preset: str, seed: int, camera: str,
+                     overrides: list[str], num_envs: int | None) -> list[str]:
     """The settings (dotted keys) in which an existing run differs from what this call asks.
 
     An existing run is resumed with its saved config, so overrides for it would be ignored
     without a word; the caller refuses instead. Empty when the run does not exist or agrees.
+    A run whose saved camera is not its name's (a blind run kept under a depth run's name,
+    as results folders before the camera was in the name have them) always conflicts.
     """
     from mjx_biped import training
 
-    run_dir = layout.run(kind, preset, seed)
+    run_dir = layout.run(kind, preset, seed, camera)
     config_file = training.RunDir(run_dir).config
-    if not config_file.exists() or not (overrides or num_envs is not None):
-        return []
-    if not training.has_finished_checkpoint(run_dir):
+    if not config_file.exists() or not training.has_finished_checkpoint(run_dir):
         return []  # nothing to resume: train_run starts it afresh with these settings
     try:
         saved = training.load_config(config_file)
     except training.CheckpointError as e:  # an unreadable run cannot be resumed either
         raise training.UsageError(f"cannot resume: {e}") from None
+    if camera_of(saved) != camera:
+        return ["env.depth.enabled"]
+    if not (overrides or num_envs is not None):
+        return []
     asked = training.resolve_config(kind, overrides, num_envs, None, seed, preset)
     # Only the keys this call names (resolve_config has checked them): the rest (the CPU
     # profile, say) may differ by machine.
@@ -221,13 +261,13 @@ def config_conflicts(layout: Layout, kind: str, preset: str, seed: int, override
                   if k not in _PER_CALL and _setting(asked, k) != _setting(saved, k))
 
 
-def train_run(layout: Layout, kind: str, preset: str, seed: int, overrides: list[str],
-              timesteps: int | None, num_envs: int | None, time_budget: float | None,
-              say: Callable[[str], None]) -> pathlib.Path:
-    """Train (or resume) one run; returns its directory."""
+def train_run(layout: Layout, kind: str, preset: str, seed: int, camera: str,
+              overrides: list[str], timesteps: int | None, num_envs: int | None,
+              time_budget: float | None, say: Callable[[str], None]) -> pathlib.Path:
+    """Train (or resume) one run, `camera` being its config's; returns its directory."""
     from mjx_biped import training
 
-    run_dir = layout.run(kind, preset, seed)
+    run_dir = layout.run(kind, preset, seed, camera)
     if run_dir.exists() and not training.has_finished_checkpoint(run_dir):
         # An earlier call stopped before its first checkpoint (a crash, a lost machine):
         # nothing to resume, so start afresh, keeping its files (its log says why) aside.
@@ -251,21 +291,22 @@ def train_run(layout: Layout, kind: str, preset: str, seed: int, overrides: list
     return run_dir
 
 
-def evaluate_row(layout: Layout, kind: str, row: Row, seed: int, trials: int,
+def evaluate_row(layout: Layout, kind: str, row: Row, seed: int, camera: str, trials: int,
                  command: str, say: Callable[[str], None]) -> dict | None:
-    """Evaluate the run of (kind, row.preset, seed) as the row asks; write and return its record.
+    """Evaluate the run of (kind, row.preset, seed, camera) as the row asks; write and return
+    its record.
 
     None when the run has no finished checkpoint yet. A record already written for the same
     checkpoint step and trial count is returned as is.
     """
     from mjx_biped import training
 
-    run_dir = layout.run(kind, row.preset, seed)
+    run_dir = layout.run(kind, row.preset, seed, camera)
     try:
         _, step = training.find_checkpoint(run_dir)
     except evaluation.CheckpointError:
         return None
-    out = layout.record(kind, row, seed)
+    out = layout.record(kind, row, seed, camera)
     if out.exists():
         old = json.loads(out.read_text())
         if old.get("env_steps") == step and old.get("trials") == trials:
@@ -301,9 +342,9 @@ def evaluate_row(layout: Layout, kind: str, row: Row, seed: int, trials: int,
     _write_json(out, record)
     curve = run_dir / "curve.png"
     if curve.exists():
-        layout.curve(kind, row.preset, seed).parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(curve, layout.curve(kind, row.preset, seed))
-    say(f"{kind} {row.label}: {record['distance_pct']:.1f}% (paper "
+        layout.curve(kind, row.preset, seed, camera).parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(curve, layout.curve(kind, row.preset, seed, camera))
+    say(f"{kind} {row.label} ({camera}): {record['distance_pct']:.1f}% (paper "
         f"{record['paper_distance_pct']}) after {step:,} steps")
     return record
 
@@ -333,6 +374,13 @@ def _blind(records: list[dict]) -> str:
     if n == 0:
         return ""
     return " blind" if n == len(records) else f" {n} of {len(records)} blind"
+
+
+def _depth_first(records: list[dict]) -> list[dict]:
+    """One cell's records, a seed's blind ones left out where that seed also has a depth
+    record: the paper's cells saw depth, so a blind number stands in only where none did."""
+    seen = {r["seed"] for r in records if _camera(r) != BLIND}
+    return [r for r in records if _camera(r) != BLIND or r["seed"] not in seen]
 
 
 def _cell(records: list[dict]) -> str:
@@ -387,6 +435,7 @@ def render_report(records: list[dict]) -> str:
                 mine = [r for r in records if r["terrain"] == kind and r["preset"] == row.preset
                         and r["difficulty"] == row.difficulty
                         and float(r["perturb"]) == row.perturb]
+                mine = _depth_first(mine)
                 cells.append(f"{_cell(mine)} ({PAPER[row.label][kind]:g})")
             lines.append(f"| {row.label} | " + " | ".join(cells) + " |")
         lines.append("")
@@ -403,10 +452,12 @@ def render_report(records: list[dict]) -> str:
             + (f", +-{r['perturb']:g} N" if r["perturb"] else "")
             + f" | {r['trials']} | {r['env_steps']:,} | {r['train_wall_s'] / 60:.1f} min | {sps}"
             f" | {_cards(r)} | {r['commit']} | {r['date']} | `{r['command']}` |")
-    curves = sorted({(r["terrain"], r["preset"], r["seed"]) for r in records})
+    curves = sorted({(r["terrain"], r["preset"], r["seed"], _camera(r) == BLIND)
+                     for r in records})
     if curves:
         lines += ["", "## Training curves (stage marks: where each curriculum stage ended)", ""]
-        lines += [f"![{k} {p} seed {s}](curves/{k}-{p}-s{s}.png)" for k, p, s in curves]
+        lines += [f"![{k} {p} seed {s}{' blind' if b else ''}](curves/{k}-"
+                  f"{Layout._name(p, s, BLIND if b else DEPTH)}.png)" for k, p, s, b in curves]
     return "\n".join(lines) + "\n"
 
 
@@ -434,29 +485,51 @@ def _main_record(records: list[dict]) -> dict | None:
                  and float(r["perturb"]) == row.perturb), None)
 
 
-def export_policy(layout: Layout, kind: str, seed: int, policies: pathlib.Path,
-                  say: Callable[[str], None], frames: bool = True) -> dict | None:
-    """Copy the latest checkpoint of (kind, full, seed) into policies/<kind>; its policy.json.
-
-    None (and a message) when there is no finished run or it has no d10 record at that
-    checkpoint yet (evaluate it first: its numbers go with it). The folder is built beside
-    the old one and swapped in, so a failure leaves the old policy whole.
-    """
+def _exportable(layout: Layout, kind: str, seed: int, camera: str
+                ) -> tuple[pathlib.Path, int, list[dict]] | str:
+    """(checkpoints folder, step, the run's records at that step) of (kind, full, seed,
+    camera), or why it cannot be exported."""
     from mjx_biped import training
 
-    run_dir = layout.run(kind, POLICY_PRESET, seed)
+    run_dir = layout.run(kind, POLICY_PRESET, seed, camera)
     try:
         directory, step = training.find_checkpoint(run_dir)
     except evaluation.CheckpointError as e:
-        say(f"{kind}: nothing to export ({e})")
-        return None
+        return f"no finished run ({e})"
     records = [r for r in load_records(layout) if r["terrain"] == kind
-               and r["preset"] == POLICY_PRESET and r["seed"] == seed and r["env_steps"] == step]
-    main = _main_record(records)
-    if main is None:
-        say(f"{kind}: {run_dir} at step {step:,} has no d{TABLES['main'][0].difficulty} "
-            f"record; run `python -m mjx_biped.experiments main --terrain {kind} --no-train` first")
+               and r["preset"] == POLICY_PRESET and r["seed"] == seed and r["env_steps"] == step
+               and _camera(r) in (camera, "-")]
+    if _main_record(records) is None:
+        hint = "" if camera == DEPTH else " env.depth.enabled=false"
+        return (f"{run_dir} at step {step:,} has no d{TABLES['main'][0].difficulty} record; run "
+                f"`python -m mjx_biped.experiments main --terrain {kind} --no-train{hint}` first")
+    return directory, step, records
+
+
+def export_policy(layout: Layout, kind: str, seed: int, policies: pathlib.Path,
+                  say: Callable[[str], None], frames: bool = True,
+                  camera: str | None = None) -> dict | None:
+    """Copy the latest checkpoint of (kind, full, seed) into policies/<kind>; its policy.json.
+
+    The run with `camera`, or, when None, the depth run if it can be exported, else the
+    blind one. None (and a message) when there is no finished run or it has no d10 record at
+    that checkpoint yet (evaluate it first: its numbers go with it). The folder is built
+    beside the old one and swapped in, so a failure leaves the old policy whole.
+    """
+    from mjx_biped import training
+
+    why = []
+    for cam in ([camera] if camera else list(CAMERAS)):
+        found = _exportable(layout, kind, seed, cam)
+        if not isinstance(found, str):
+            break
+        why.append(f"{cam}: {found}")
+    else:
+        say(f"{kind}: nothing to export; " + "; ".join(why))
         return None
+    directory, step, records = found
+    run_dir = layout.run(kind, POLICY_PRESET, seed, cam)
+    main = _main_record(records)
     policies.mkdir(parents=True, exist_ok=True)
     out = policies / kind
     tmp = policies / f".{kind}.tmp-{os.getpid()}"
@@ -599,6 +672,14 @@ def build_parser() -> Any:
     return parser
 
 
+def _trained_camera(kind: str, preset: str, seed: int, overrides: list[str], args: Any) -> str:
+    """The camera a training call's run has: its config's, CPU profile included."""
+    from mjx_biped import training
+
+    return camera_of(training.resolve_config(kind, overrides, args.num_envs, args.timesteps,
+                                             seed, preset))
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
@@ -612,6 +693,10 @@ def main(argv: list[str] | None = None) -> int:
     layout = Layout(pathlib.Path(args.results))
     if args.time_budget is not None and not args.time_budget > 0:
         parser.error(f"--time-budget must be a number of seconds > 0, got {args.time_budget}")
+    try:
+        camera = named_camera(overrides)  # None: every camera present (export: depth first)
+    except ValueError as e:
+        parser.error(str(e))
     if "export" in tables:
         if tables != ["export"]:
             parser.error("export stands alone: evaluate first (e.g. main --no-train), then "
@@ -622,7 +707,8 @@ def main(argv: list[str] | None = None) -> int:
 
         policies = pathlib.Path(args.policies)
         done = [export_policy(layout, kind, args.seeds[0], policies, tell,
-                              frames=not args.no_frames) for kind in args.terrain]
+                              frames=not args.no_frames, camera=camera)
+                for kind in args.terrain]
         readme = pathlib.Path(args.readme)
         if update_readme(readme, policies_table(policies, readme.parent)):
             print(f"rewrote the policy table in {args.readme}")
@@ -644,14 +730,22 @@ def main(argv: list[str] | None = None) -> int:
         for kind in args.terrain:  # an existing run would ignore the overrides: refuse
             for seed in args.seeds:
                 for preset in presets_of(rows):
+                    cam = _trained_camera(kind, preset, seed, overrides, args)
                     try:
-                        differ = config_conflicts(layout, kind, preset, seed, overrides,
+                        differ = config_conflicts(layout, kind, preset, seed, cam, overrides,
                                                   args.num_envs)
                     except training.UsageError as e:
                         parser.error(str(e))
+                    if differ == ["env.depth.enabled"]:
+                        other = BLIND if cam == DEPTH else DEPTH
+                        parser.error(f"{layout.run(kind, preset, seed, cam)} holds a {other} "
+                                     f"run under a {cam} run's name (a results folder from "
+                                     "before the camera was in the name?); rename it to "
+                                     f"{layout.run(kind, preset, seed, other).name}, or use "
+                                     "another --results")
                     if differ:
                         shown = ", ".join(differ[:4]) + (" ..." if len(differ) > 4 else "")
-                        parser.error(f"{layout.run(kind, preset, seed)} exists with other "
+                        parser.error(f"{layout.run(kind, preset, seed, cam)} exists with other "
                                      f"settings ({shown}); it would resume as saved. Move it "
                                      "away, or use another --results or --seeds")
     command = "python -m mjx_biped.experiments " + " ".join(argv)
@@ -663,10 +757,14 @@ def main(argv: list[str] | None = None) -> int:
         for seed in args.seeds:
             for preset in presets_of(rows):
                 if not args.no_train:
-                    train_run(layout, kind, preset, seed, overrides, args.timesteps,
-                              args.num_envs, args.time_budget, say)
-                for row in (r for r in rows if r.preset == preset):
-                    evaluate_row(layout, kind, row, seed, args.trials, command, say)
+                    cameras = [_trained_camera(kind, preset, seed, overrides, args)]
+                    train_run(layout, kind, preset, seed, cameras[0], overrides,
+                              args.timesteps, args.num_envs, args.time_budget, say)
+                else:
+                    cameras = [camera] if camera else layout.cameras(kind, preset, seed)
+                for cam in cameras:
+                    for row in (r for r in rows if r.preset == preset):
+                        evaluate_row(layout, kind, row, seed, cam, args.trials, command, say)
     print(f"wrote {write_report(layout)}")
     return 0
 

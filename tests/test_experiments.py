@@ -89,7 +89,66 @@ def test_report_marks_cells_trained_blind_and_every_card() -> None:
     old = {k: v for k, v in blind.items() if k not in ("train_cards", "depth", "num_envs")}
     assert "| flat | full | 0 | - | - | d10 |" in experiments.render_report([old])
     assert "| unrecorded / NVIDIA H200 |" in experiments.render_report([old])
-    assert "curves/stairs-full-s0.png" in text
+    assert "curves/stairs-full-blind-s0.png" in text and "curves/stairs-full-s1.png" in text
+    # A seed with both cameras: its depth record is the cell's, the blind one stays listed.
+    both = records + [_record("flat", "full", 0, 42.0)]
+    main = experiments.render_report(both).split("## The row to beat")[1].split("##")[0]
+    assert "| 42.0 [41.0, 43.0] (99.9) |" in main and "blind (99.9)" not in main
+    text = experiments.render_report(both)
+    assert "| flat | full | 0 | blind |" in text and "| flat | full | 0 | depth |" in text
+    assert "![flat full seed 0 blind](curves/flat-full-blind-s0.png)" in text
+    assert "![flat full seed 0](curves/flat-full-s0.png)" in text
+
+
+def test_the_camera_is_in_every_name(tmp_path: pathlib.Path) -> None:
+    """A blind and a depth run of one cell live side by side in one results folder."""
+    layout = experiments.Layout(tmp_path)
+    row = TABLES["main"][0]
+    assert layout.run("flat", "full", 0).name == "full-s0"  # the paper's setting: no tag
+    assert layout.run("flat", "full", 0, "blind").name == "full-blind-s0"
+    assert layout.record("flat", row, 0).name == "flat__full__s0__d10__p0.json"
+    assert layout.record("flat", row, 0, "blind").name == "flat__full__s0__d10__p0__blind.json"
+    assert layout.curve("flat", "full", 1, "blind").name == "flat-full-blind-s1.png"
+    assert experiments.named_camera([]) is None
+    assert experiments.named_camera(["ppo.num_envs=8", "env.depth.enabled=false"]) == "blind"
+    assert experiments.named_camera(["env.depth.enabled=false", "env.depth.enabled=true"]) \
+        == "depth"
+    layout.run("flat", "full", 0, "blind").mkdir(parents=True)
+    assert layout.cameras("flat", "full", 0) == ["blind"]
+    layout.run("flat", "full", 0).mkdir(parents=True)
+    assert layout.cameras("flat", "full", 0) == ["depth", "blind"]
+
+
+def test_no_train_evaluates_every_camera_present(tmp_path: pathlib.Path, monkeypatch) -> None:
+    layout = experiments.Layout(tmp_path / "r")
+    for camera in ("depth", "blind"):
+        layout.run("stairs", "full", 0, camera).mkdir(parents=True)
+    calls = []
+    monkeypatch.setattr(experiments, "evaluate_row",
+                        lambda layout, kind, row, seed, camera, *a: calls.append(camera))
+    base = ["main", "--terrain", "stairs", "--no-train", "--results", str(layout.root)]
+    assert experiments.main(base) == 0 and calls == ["depth", "blind"]
+    calls.clear()
+    assert experiments.main(base + ["env.depth.enabled=false"]) == 0 and calls == ["blind"]
+
+
+def test_a_blind_run_under_a_depth_name_is_refused(tmp_path: pathlib.Path, capsys) -> None:
+    # A results folder from before the camera was in the name keeps its blind runs under
+    # the depth name: resuming one as a depth run would be wrong, so say how to rename it.
+    from mjx_biped import training
+
+    layout = experiments.Layout(tmp_path / "r")
+    run = layout.run("flat", "full", 0)
+    cfg = training.resolve_config("flat", ["env.depth.enabled=false"], 64, None, 0, "full")
+    run.mkdir(parents=True)
+    training.save_config(cfg, training.RunDir(run).config)
+    fake_checkpoint(run / "checkpoints")
+    with pytest.raises(SystemExit) as info:
+        experiments.main(["main", "--terrain", "flat", "--results", str(layout.root),
+                          "env.depth.enabled=true"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert info.value.code == 2 and len(err) == 1, err
+    assert "holds a blind run under a depth run's name" in err[0] and "full-blind-s0" in err[0]
 
 
 def test_bad_input_exits_2_and_writes_nothing(tmp_path: pathlib.Path, capsys) -> None:
@@ -132,21 +191,21 @@ def test_an_existing_run_with_other_settings_is_refused(tmp_path: pathlib.Path, 
     from mjx_biped import training
 
     layout = experiments.Layout(tmp_path / "r")
-    run = layout.run("flat", "full", 0)
+    run = layout.run("flat", "full", 0, "blind")
     run.mkdir(parents=True)
     cfg = training.resolve_config("flat", ["env.depth.enabled=false"], 64, None, 0, "full")
     training.save_config(cfg, training.RunDir(run).config)
     # Without a finished checkpoint there is nothing to resume: no conflict (it restarts).
-    assert experiments.config_conflicts(layout, "flat", "full", 0, ["ppo.cnn.pool=none"],
+    assert experiments.config_conflicts(layout, "flat", "full", 0, "blind", ["ppo.cnn.pool=none"],
                                         128) == []
     fake_checkpoint(run / "checkpoints")
-    assert experiments.config_conflicts(layout, "flat", "full", 0, [], None) == []
-    assert experiments.config_conflicts(layout, "flat", "full", 0,
+    assert experiments.config_conflicts(layout, "flat", "full", 0, "blind", [], None) == []
+    assert experiments.config_conflicts(layout, "flat", "full", 0, "blind",
                                         ["env.depth.enabled=false"], 64) == []
-    assert experiments.config_conflicts(layout, "flat", "full", 0, ["ppo.cnn.pool=none"],
+    assert experiments.config_conflicts(layout, "flat", "full", 0, "blind", ["ppo.cnn.pool=none"],
                                         128) == ["ppo.cnn.pool", "ppo.num_envs"]
     # per-call settings may change on a resume
-    assert experiments.config_conflicts(layout, "flat", "full", 0, ["time_budget_s=5"],
+    assert experiments.config_conflicts(layout, "flat", "full", 0, "blind", ["time_budget_s=5"],
                                         None) == []
     with pytest.raises(SystemExit) as info:
         experiments.main(["main", "--terrain", "flat", "--results", str(tmp_path / "r"),
@@ -171,7 +230,7 @@ def test_a_run_without_a_finished_checkpoint_starts_afresh(tmp_path: pathlib.Pat
     from mjx_biped import training
 
     layout = experiments.Layout(tmp_path / "r")
-    run = layout.run("flat", "full", 0)
+    run = layout.run("flat", "full", 0, "blind")
     run.mkdir(parents=True)
     old = training.resolve_config("flat", ["env.depth.enabled=false"], 64, None, 0, "full")
     training.save_config(old, training.RunDir(run).config)
@@ -179,12 +238,12 @@ def test_a_run_without_a_finished_checkpoint_starts_afresh(tmp_path: pathlib.Pat
     monkeypatch.setattr(training, "train",
                         lambda cfg, run_dir, resume, checkpoint, **kw: calls.append(
                             (cfg, run_dir, resume, checkpoint)))
-    experiments.train_run(layout, "flat", "full", 0, ["env.depth.enabled=false"], None, 128,
-                          None, said.append)
+    experiments.train_run(layout, "flat", "full", 0, "blind", ["env.depth.enabled=false"], None,
+                          128, None, said.append)
     (cfg, run_dir, resume, checkpoint), = calls
     assert run_dir == run and not resume and checkpoint is None
     assert cfg.ppo.num_envs == 128  # this call's settings, not the abandoned run's
-    aside = [p for p in run.parent.iterdir() if p.name.startswith("full-s0.unfinished-")]
+    aside = [p for p in run.parent.iterdir() if p.name.startswith("full-blind-s0.unfinished-")]
     assert len(aside) == 1 and (aside[0] / "config.json").exists()
     assert "starting the run afresh" in said[-1]
 

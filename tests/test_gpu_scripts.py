@@ -123,6 +123,18 @@ def test_time_to_score_call(fake_bin: dict[str, str], tmp_path: pathlib.Path) ->
     assert ckpts == {"000000002000"}  # the latest only
 
 
+
+def test_a_blind_time_to_score_call_trains_the_blind_run(fake_bin: dict[str, str],
+                                                         tmp_path: pathlib.Path) -> None:
+    # The run folder the experiments layout gives a run without the camera.
+    calls = _run("gpu_time_to_score.sh", fake_bin, ["--no-confirm", "env.depth.enabled=false"],
+                 tmp_path, TERRAIN="flat", BUDGET="440", RESULTS="results")
+    args = time_to_score.build_parser().parse_args(calls[0][1:])
+    assert args.run_dir == "results/runs/flat/full-blind-s0"
+    assert pathlib.Path(args.run_dir).name == experiments.Layout(
+        pathlib.Path("results")).run("flat", "full", 0, experiments.BLIND).name
+
+
 def test_experiment_call(fake_bin: dict[str, str], tmp_path: pathlib.Path) -> None:
     old = tmp_path / "results/runs/stairs/full-s0/checkpoints"
     for step in ("000000000500", "000000000900"):

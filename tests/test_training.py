@@ -539,21 +539,22 @@ def test_experiments_evaluate_and_report_a_finished_run(run: dict, tmp_path: pat
     from mjx_biped import experiments
 
     layout = experiments.Layout(tmp_path / "results")
-    shutil.copytree(run["dir"], layout.run("flat", "full", 0))
+    shutil.copytree(run["dir"], layout.run("flat", "full", 0, "blind"))
     said: list[str] = []
-    before = training._finished_steps(layout.run("flat", "full", 0) / "checkpoints")
-    experiments.train_run(layout, "flat", "full", 0, [], None, None, None, said.append)
+    before = training._finished_steps(layout.run("flat", "full", 0, "blind") / "checkpoints")
+    experiments.train_run(layout, "flat", "full", 0, "blind", [], None, None, None, said.append)
     assert "complete" in said[-1]
-    assert training._finished_steps(layout.run("flat", "full", 0) / "checkpoints") == before
+    assert training._finished_steps(layout.run("flat", "full", 0, "blind")
+                                    / "checkpoints") == before
     row = experiments.TABLES["main"][0]
     # As many trials as the export's walk picture runs: it reuses this evaluation's compile.
     trials = experiments.WALK_TRIALS
-    rec = experiments.evaluate_row(layout, "flat", row, 0, trials, "test", said.append)
+    rec = experiments.evaluate_row(layout, "flat", row, 0, "blind", trials, "test", said.append)
     assert rec["env_steps"] == TIMESTEPS and rec["trials"] == trials and rec["preset"] == "full"
     assert 0.0 <= rec["distance_pct"] <= 100.0 and rec["paper_distance_pct"] == 99.9
-    assert layout.curve("flat", "full", 0).stat().st_size > 0
+    assert layout.curve("flat", "full", 0, "blind").stat().st_size > 0
     # the same checkpoint is not evaluated again
-    assert experiments.evaluate_row(layout, "flat", row, 0, trials, "again", said.append) == rec
+    assert experiments.evaluate_row(layout, "flat", row, 0, "blind", trials, "again", said.append) == rec
     text = experiments.render_report(experiments.load_records(layout))
     assert f"{rec['distance_pct']:.1f} [" in text and "(99.9)" in text
     # export: a self-contained policy folder that eval.py reads, and the README table
