@@ -987,6 +987,52 @@ def _brax_compat() -> None:
         jax.device_put_replicated = _replicate
 
 
+class CompileClock:
+    """Wall-clock seconds XLA spent compiling, from JAX's monitoring time spans (any thread).
+
+    The time budget takes an epoch's length as the next one's; a call's first epoch also
+    holds the compile of Brax's training step (on a GPU with the camera, most of it: about
+    200 s of a 230 s first epoch with four runs compiling at once), which the next epoch
+    will not repeat. Overlapping compiles (the periodic evaluation's, in its own thread)
+    count once: the union of the spans is taken.
+    """
+
+    # XLA's own compile, jax._src.dispatch.BACKEND_COMPILE_EVENT; tracing and lowering are
+    # left in the estimate (seconds, and erring long is the safe side).
+    EVENT = "/jax/core/compile/backend_compile_duration"
+
+    def __init__(self) -> None:
+        import threading
+
+        self._spans: list[tuple[float, float]] = []
+        self._lock = threading.Lock()
+
+    def _listen(self, event: str, start: float, end: float, **kwargs: Any) -> None:
+        if event == self.EVENT:
+            with self._lock:
+                self._spans.append((start, end))
+
+    def __enter__(self) -> "CompileClock":
+        jax.monitoring.register_event_time_span_listener(self._listen)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        jax.monitoring.unregister_event_time_span_listener(self._listen)
+
+    def seconds_between(self, start: float, end: float) -> float:
+        """Compile seconds within [start, end] (time.time() seconds), overlaps once; spans
+        that ended before `start` are forgotten."""
+        with self._lock:
+            self._spans = [(a, b) for a, b in self._spans if b > start]
+            spans = sorted((max(a, start), min(b, end)) for a, b in self._spans if a < end)
+        total, reach = 0.0, start
+        for a, b in spans:
+            if b > reach:
+                total += b - max(a, reach)
+                reach = b
+        return total
+
+
 def over_budget(elapsed_s: float, next_epoch_s: float, budget_s: float) -> bool:
     """Whether to stop now: the next epoch (train + evaluate, as long as the last one) would end
     past the wall-clock budget. A budget of 0 means none."""
@@ -1080,6 +1126,8 @@ class _Run:
         self.target_at: int | None = None  # step whose evaluation reached stop_at_pct
         self.last_eval: dict | None = checkpoint["meta"].get("eval") if checkpoint else None
         self.t0 = self.t_mark = time.perf_counter()
+        self.compiles = CompileClock()
+        self.wall_mark = time.time()  # t_mark on the clock of JAX's compile spans
         if not self.lead:
             return
         self.evaluator = evaluation.Evaluator(evaluation.eval_env_for(cfg), cfg.eval_trials)
@@ -1156,7 +1204,7 @@ class _Run:
                 # Its line is written when the first epoch ends; its wall_s is now, when
                 # training starts, so that a curve against wall-clock starts here.
                 self.start_wall = self._wall()
-            self.t_mark = time.perf_counter()
+            self.t_mark, self.wall_mark = time.perf_counter(), time.time()
             return
         if self.pending is not None:
             self._report(0, {}, None, self.pending.result(), 0.0, wall=self.start_wall)
@@ -1174,15 +1222,18 @@ class _Run:
                                                             self.cfg.stop_at_pct):
             self.target_at = global_step
             raise _TargetReached
-        now = time.perf_counter()
+        now, wall_now = time.perf_counter(), time.time()
         # The next epoch is taken to last as long as this one did, its evaluation and
-        # checkpoint included: now - t_mark (t_epoch is already inside it). After the first
-        # epoch that includes the compile, so the estimate errs long, never short.
+        # checkpoint included (now - t_mark; t_epoch is inside it), less the XLA compiles
+        # within it, which it will not repeat (a call's first epoch holds the training
+        # step's). Tracing and lowering stay in, so the estimate errs long.
+        compiled = self.compiles.seconds_between(self.wall_mark, wall_now)
+        next_epoch = max(now - self.t_mark - compiled, 0.0)
         if global_step < self.plan.total and over_budget(
-                now - self.t0, now - self.t_mark, self.cfg.time_budget_s):
+                now - self.t0, next_epoch, self.cfg.time_budget_s):
             self.stopped_at = global_step
             raise _TimeBudgetReached
-        self.t_mark = time.perf_counter()
+        self.t_mark, self.wall_mark = time.perf_counter(), time.time()
 
     # ---- pieces --------------------------------------------------------------------------
     def _evaluate(self, policy: evaluation.Policy) -> dict:
@@ -1272,6 +1323,7 @@ class _Run:
             self.say(f"the next report{'' if self.checkpoint else ' (step 0 evaluation with it)'}"
                      f" comes when the first epoch of {plan.steps_per_epoch:,} steps ends")
         _brax_compat()
+        self.compiles.__enter__()
         try:
             if remaining > 0:
                 ppo.train(
@@ -1308,6 +1360,7 @@ class _Run:
             self.say(f"evaluation reached {self.last_eval['distance_pct']:.1f}% >= "
                      f"{cfg.stop_at_pct:g}% at step {self.target_at:,} (checkpoint saved)")
         finally:
+            self.compiles.__exit__()
             self.pool.shutdown(wait=False, cancel_futures=True)
             self.progress.close()
             if self.lead:

@@ -255,6 +255,28 @@ def test_time_budget_stops_before_an_overrunning_epoch() -> None:
     assert training.over_budget(200.0, 1.0, 150.0)
 
 
+def test_the_compile_clock_counts_xla_compiles_once() -> None:
+    """What the time budget takes out of an epoch before taking it as the next one's."""
+    import time
+
+    clock = training.CompileClock()
+    for span in ((0.0, 10.0), (5.0, 12.0), (20.0, 25.0)):  # two compiles overlapping
+        clock._listen(clock.EVENT, *span)
+    clock._listen("/jax/some/other_event", 0.0, 30.0)  # not a compile: ignored
+    assert clock.seconds_between(0.0, 30.0) == 17.0  # the union: 12 + 5
+    assert clock.seconds_between(6.0, 22.0) == 8.0  # clipped to the window: 6 + 2
+    assert clock.seconds_between(13.0, 19.0) == 0.0
+    assert clock.seconds_between(21.0, 30.0) == 4.0  # the spans before 21 are forgotten
+    assert clock._spans == [(20.0, 25.0)]
+    # JAX's own event, under this JAX: a fresh program compiled inside the window counts.
+    with training.CompileClock() as clock:
+        start = time.time()
+        jax.jit(lambda x: jnp.sin(x) * 3.25 + jnp.cos(x))(jnp.arange(7.0)).block_until_ready()
+        inside = clock.seconds_between(start, time.time())
+    assert 0.0 < inside < time.time() - start + 1e-6
+    assert clock._listen not in jax._src.monitoring.get_event_time_span_listeners()
+
+
 def test_stop_at_target_after_the_first_evaluation_reaching_it() -> None:
     assert not training.reached_target(99.0, 0.0)  # 0 = no target
     assert not training.reached_target(57.5, 57.6)
