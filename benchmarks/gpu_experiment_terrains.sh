@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # One experiments cell per terrain, side by side on one GPU in one device call: terrain T
 # trains (or resumes) into results-T/ with the same overrides, each process given an equal
-# share of FRACTION of the GPU's memory, and each folder is packed into $OUT/results-T.tgz
+# share of FRACTION (default 0.8) of the GPU's memory, and each folder is packed into $OUT/results-T.tgz
 # (only the latest checkpoint of a run, so the next call can resume it when every
 # results-T/ is carried back). At 256 envs one training run leaves most of an H100 idle
 # (launch-bound small kernels), so several cells cost little more device time than one; the
@@ -15,7 +15,9 @@
 set -u
 : "${OUT:?set OUT to the output folder}"
 : "${TERRAINS:?set TERRAINS to the terrains to train, e.g. \"gaps stairs\"}"
-FRACTION=${FRACTION:-0.9}
+# 0.9 for four cells left too little for the fourth CUDA context on an H100 (out of memory
+# at its first kernel load, 2026-12-21): keep a margin.
+FRACTION=${FRACTION:-0.8}
 here=$(dirname "$0")
 # shellcheck disable=SC2086  # TERRAINS is a list of words
 n=$(echo $TERRAINS | wc -w)
