@@ -1,11 +1,13 @@
 #!/usr/bin/env bash
 # One experiments cell per terrain, side by side on one GPU in one device call: terrain T
 # trains (or resumes) into results-T/ with the same overrides, each process given an equal
-# share of FRACTION (default 0.8) of the GPU's memory, and each folder is packed into $OUT/results-T.tgz
-# (only the latest checkpoint of a run, so the next call can resume it when every
-# results-T/ is carried back). At 256 envs one training run leaves most of an H100 idle
-# (launch-bound small kernels), so several cells cost little more device time than one; the
-# steps/s each logs are shared-GPU figures, not throughput benchmarks.
+# share of FRACTION (default 0.8) of the GPU's memory, and each folder is packed into
+# $OUT/results-T.tgz (only the latest checkpoint of a run, so the next call can resume it
+# when every results-T/ is carried back). Whether cells side by side save device time
+# depends on the cell: two blind 256-env cells shared a card well (51k steps/s each against
+# about 60k alone), two with the depth camera got half of it each (19-20k against 39-44k
+# alone, RESULTS.md, 2026-12-21), and every cell compiles for itself, at once. The steps/s
+# each logs are shared-GPU figures, not throughput benchmarks.
 #
 #   TERRAINS="gaps hurdles stairs steps" BUDGET=420 TABLES=main TRIALS=128 \
 #     MJX_BIPED_COMMIT=$(git rev-parse --short HEAD) \
