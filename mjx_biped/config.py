@@ -225,7 +225,11 @@ class DepthConfig:
     # the terrain within `far` of the camera, instead of over all of near..far: the same
     # samples closer together (sensing.march_heightfield).
     march_band: bool = True
-    respawn_budget: int = 64  # images rendered per step for envs that respawn (wrapper)
+    # Images rendered on an off-tick step for the envs that respawned on it (the wrapper),
+    # so that a new episode's first observations show its new tile. 0: none; a respawned env
+    # keeps its last episode's image until the next 20 Hz tick (up to 5 control steps), and
+    # the off-tick steps cast no rays at all (issue 5's lever against the render's cost).
+    respawn_budget: int = 64
     # The geom groups the camera sees of the robot, as a camera would: MuJoCo's renderer
     # shows groups 0-2 by default, and the model keeps its collision-only sole spheres in
     # group 3 (they stick out 5-10 mm past the visible foot boxes). Leaving them out also

@@ -333,6 +333,9 @@ def check_depth(cfg: DepthConfig) -> None:
                         f"{cfg.near} and {cfg.far}")
     if cfg.march_samples < 2:
         problems.append(f"depth.march_samples must be >= 2, got {cfg.march_samples}")
+    if cfg.respawn_budget < 0:
+        problems.append(f"depth.respawn_budget must be >= 0 images (0 = none), got "
+                        f"{cfg.respawn_budget}")
     groups = tuple(cfg.robot_groups)
     if (any(not isinstance(g, int) or not 0 <= g < mujoco.mjNGROUP for g in groups)
             or len(set(groups)) != len(groups)):

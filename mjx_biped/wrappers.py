@@ -209,11 +209,15 @@ class AutoResetEnv(Env):
         out = nstate.replace(pipeline_state=pipeline_state, obs=obs, info=info)
         if self.env.cfg.depth.enabled:
             # Off-tick, render only if some env respawned (the budgeted gather still costs
-            # `respawn_budget` images, the whole batch when it is small).
-            out = jax.lax.cond(
-                clock[0] % self.env.depth_every == 0, self._render_all,
-                lambda st: jax.lax.cond(jnp.any(done), lambda x: self._render_respawned(x, done),
-                                        lambda x: x, st), out)
+            # `respawn_budget` images, the whole batch when it is small); with a budget of
+            # 0 never: respawned envs wait for the next tick.
+            if self.env.cfg.depth.respawn_budget > 0:
+                off_tick = lambda st: jax.lax.cond(  # noqa: E731
+                    jnp.any(done), lambda x: self._render_respawned(x, done), lambda x: x, st)
+            else:
+                off_tick = lambda st: st  # noqa: E731
+            out = jax.lax.cond(clock[0] % self.env.depth_every == 0, self._render_all,
+                               off_tick, out)
         return out
 
     def _report_levels(self, levels: curriculum.Levels) -> None:

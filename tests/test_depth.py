@@ -270,8 +270,52 @@ def test_mj_ray_mask_keeps_the_terrain_and_refuses_a_clash(envs):
     ("env.depth.robot_groups=(1,1)", "depth.robot_groups must be distinct"),
     ("env.depth.march_samples=1", "depth.march_samples must be >= 2"),
     ("env.depth.near=2.5", "0 < near < far"),
+    ("env.depth.respawn_budget=-1", "depth.respawn_budget must be >= 0 images (0 = none)"),
 ])
 def test_bad_depth_settings_are_one_line_usage_errors(override, fragment):
     from mjx_biped.training import UsageError, resolve_config
     with pytest.raises(UsageError, match=fragment.replace("(", r"\(").replace(")", r"\)")):
         resolve_config("flat", [override])
+
+
+def _wrapped(env, budget: int):
+    from mjx_biped.wrappers import AutoResetEnv
+
+    cfg = dataclasses.replace(env.cfg, depth=dataclasses.replace(env.cfg.depth,
+                                                                  respawn_budget=budget))
+    return AutoResetEnv(make_env("stairs", cfg, n_levels=1, n_variants=1, levels=(10,)))
+
+
+def test_respawned_envs_get_their_image_within_the_budget(envs):
+    """Off-tick, up to respawn_budget respawned envs are rendered on their new tile; the
+    others (done or not) keep the image they had."""
+    env = envs["stairs"]
+    wrapped = _wrapped(env, 1)
+    state = jax.jit(wrapped.reset)(jax.random.split(jax.random.PRNGKey(3), 3))
+    old = np.asarray(state.info["env"].depth).copy()
+    # Move every base 0.3 m forward, so each env's true image differs from the one it holds.
+    qpos = state.pipeline_state.qpos.at[:, 0].add(0.3)
+    state = state.replace(pipeline_state=state.pipeline_state.replace(qpos=qpos))
+    state = state.replace(pipeline_state=jax.jit(jax.vmap(
+        lambda d: mjx.kinematics(env.mjx_model, d)))(state.pipeline_state))
+    done = jnp.array([False, True, True])
+    out = jax.jit(wrapped._render_respawned)(state, done)
+    new = np.asarray(out.info["env"].depth)
+    want = np.asarray(jax.jit(jax.vmap(env.render))(state.pipeline_state))
+    np.testing.assert_array_equal(new[0], old[0])  # not done
+    np.testing.assert_allclose(new[1], want[1], atol=1e-6)  # the first done env: rendered
+    np.testing.assert_array_equal(new[2], old[2])  # over the budget of 1: waits for a tick
+    assert np.any(want[1] != old[1])
+    np.testing.assert_array_equal(np.asarray(out.obs[OBS_DEPTH]), new)
+
+
+def test_a_zero_respawn_budget_casts_no_rays_off_tick(envs):
+    """respawn_budget=0: the off-tick branch of the wrapper's step holds no render, so its
+    program has one fewer ray march than the default's (traced, not compiled)."""
+    def loops(budget: int) -> int:
+        wrapped = _wrapped(envs["stairs"], budget)
+        state = jax.eval_shape(wrapped.reset, jax.random.split(jax.random.PRNGKey(0), 2))
+        action = jax.ShapeDtypeStruct((2, envs["stairs"].action_size), jnp.float32)
+        text = str(jax.make_jaxpr(wrapped.step)(state, action))
+        return text.count("while[") + text.count("scan[")
+    assert loops(0) < loops(64)
