@@ -8,6 +8,7 @@
 #     bash benchmarks/gpu_experiment.sh ppo.num_envs=2048
 #
 # Trailing KEY=VALUE words are TrainConfig overrides for new runs.
+# JAX_CACHE_IN=.snap/jaxcache.tgz carries XLA's compile cache in (benchmarks/jax_cache.sh).
 set -u
 : "${OUT:?set OUT to the output folder}"
 TERRAIN=${TERRAIN:-stairs}
@@ -17,6 +18,8 @@ TRIALS=${TRIALS:-500}
 RESULTS=${RESULTS:-results}
 PACK=${PACK:-$OUT/results.tgz}  # where the packed results folder goes
 mkdir -p "$RESULTS"
+. "$(dirname "$0")/jax_cache.sh"
+[ -n "${JAX_CACHE_NESTED:-}" ] || jax_cache_in
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$RESULTS/gpu.txt" 2>&1
 # The budget covers the training call; evaluation (500 trials) follows it.
 timeout $((BUDGET + 120)) python -m mjx_biped.experiments $TABLES --terrain "$TERRAIN" \
@@ -24,4 +27,5 @@ timeout $((BUDGET + 120)) python -m mjx_biped.experiments $TABLES --terrain "$TE
   > "$RESULTS/experiment-$TERRAIN.log" 2>&1
 echo "experiments rc=$?" >> "$RESULTS/experiment-$TERRAIN.log"
 bash "$(dirname "$0")/pack_results.sh" "$RESULTS" "$PACK"
+[ -n "${JAX_CACHE_NESTED:-}" ] || jax_cache_out
 tail -n 30 "$RESULTS/experiment-$TERRAIN.log"

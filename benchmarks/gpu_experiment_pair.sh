@@ -18,6 +18,9 @@ set -u
 : "${B?set B to the second cell's TrainConfig overrides (may be empty)}"
 FRACTION=${FRACTION:-0.45}
 here=$(dirname "$0")
+. "$here/jax_cache.sh"
+jax_cache_in  # one cache for every cell, unpacked and packed once
+export JAX_CACHE_NESTED=1
 # Word splitting of $A and $B is wanted: each is a list of KEY=VALUE words.
 # shellcheck disable=SC2086
 XLA_PYTHON_CLIENT_MEM_FRACTION=$FRACTION RESULTS=results-a PACK="$OUT/results-a.tgz" \
@@ -30,4 +33,5 @@ pid_b=$!
 wait "$pid_a"; rc_a=$?
 wait "$pid_b"; rc_b=$?
 echo "pair: a rc=$rc_a ($A); b rc=$rc_b ($B)"
+jax_cache_out
 tail -n 12 "$OUT/pair-a.txt" "$OUT/pair-b.txt"

@@ -21,6 +21,9 @@ set -u
 # at its first kernel load, 2026-12-21): keep a margin.
 FRACTION=${FRACTION:-0.8}
 here=$(dirname "$0")
+. "$here/jax_cache.sh"
+jax_cache_in  # one cache for every cell, unpacked and packed once
+export JAX_CACHE_NESTED=1
 # shellcheck disable=SC2086  # TERRAINS is a list of words
 n=$(echo $TERRAINS | wc -w)
 share=$(awk -v f="$FRACTION" -v n="$n" 'BEGIN { printf "%.3f", f / n }')
@@ -39,3 +42,4 @@ done
 for t in $TERRAINS; do
   echo "== $t"; tail -n 8 "$logs/$t.txt"
 done
+jax_cache_out

@@ -24,6 +24,8 @@ for word in "$@"; do
 done
 RUN="$RESULTS/runs/$TERRAIN/$ABLATION$TAG-s0"
 mkdir -p "$RESULTS"
+. "$(dirname "$0")/jax_cache.sh"
+jax_cache_in  # JAX_CACHE_IN=.snap/jaxcache.tgz carries XLA's compile cache in
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$RESULTS/gpu.txt" 2>&1
 timeout $((BUDGET + 100)) python benchmarks/time_to_score.py --terrain "$TERRAIN" \
   --target "$TARGET" --budget "$BUDGET" --ablation "$ABLATION" --run-dir "$RUN" \
@@ -36,4 +38,5 @@ if [ -n "$EVAL_TABLES" ]; then
   echo "experiments rc=$?" >> "$RESULTS/experiment-$TERRAIN.log"
 fi
 bash "$(dirname "$0")/pack_results.sh" "$RESULTS" "$OUT/results.tgz"
+jax_cache_out
 tail -n 12 "$RESULTS/time_to_score-$TERRAIN.log" "$RESULTS/experiment-$TERRAIN.log" 2>/dev/null

@@ -50,7 +50,8 @@ def fake_bin(tmp_path: pathlib.Path) -> dict[str, str]:
     out = tmp_path / "out"
     out.mkdir()
     return {**os.environ, "PATH": f"{bin_dir}:{os.environ['PATH']}", "OUT": str(out),
-            "FAKE_LOG": str(tmp_path / "calls.log"), "MJX_BIPED_COMMIT": "test"}
+            "FAKE_LOG": str(tmp_path / "calls.log"), "MJX_BIPED_COMMIT": "test",
+            "JAX_COMPILATION_CACHE_DIR": str(tmp_path / "jaxcache")}
 
 
 def _run(script: str, env: dict[str, str], args: list[str], cwd: pathlib.Path,
@@ -183,6 +184,33 @@ def test_experiment_terrains_call(fake_bin: dict[str, str], tmp_path: pathlib.Pa
         assert c[c.index("--terrain") + 1] == kind
         names = _members(pathlib.Path(fake_bin["OUT"]) / f"results-{kind}.tgz")
         assert f"results-{kind}/experiment-{kind}.log" in names
+
+
+
+def test_the_compile_cache_travels_with_the_call(fake_bin: dict[str, str],
+                                                 tmp_path: pathlib.Path) -> None:
+    # A cache carried in is unpacked once for all cells and packed back once, grown by
+    # what the call compiled (here: one entry the stand-in "compiles" into it).
+    carried = tmp_path / "carried"
+    carried.mkdir()
+    (carried / "jit_old-cache").write_text("x")
+    with tarfile.open(tmp_path / "jaxcache.tgz", "w:gz") as t:
+        t.add(carried / "jit_old-cache", arcname="./jit_old-cache")
+    (pathlib.Path(fake_bin["JAX_COMPILATION_CACHE_DIR"])).mkdir()
+    (pathlib.Path(fake_bin["JAX_COMPILATION_CACHE_DIR"]) / "jit_new-cache").write_text("y")
+    _run("gpu_experiment_terrains.sh", fake_bin, [], tmp_path, TERRAINS="gaps stairs",
+         BUDGET="420", JAX_CACHE_IN=str(tmp_path / "jaxcache.tgz"))
+    out = pathlib.Path(fake_bin["OUT"])
+    assert sorted(n.lstrip("./") for n in _members(out / "jaxcache.tgz") if "cache" in n) == [
+        "jit_new-cache", "jit_old-cache"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "jaxcache.tgz", "results-gaps.tgz", "results-stairs.tgz"]
+
+
+def test_an_empty_compile_cache_is_not_packed(fake_bin: dict[str, str],
+                                              tmp_path: pathlib.Path) -> None:
+    _run("gpu_experiment.sh", fake_bin, [], tmp_path, TERRAIN="stairs", BUDGET="480")
+    assert sorted(p.name for p in pathlib.Path(fake_bin["OUT"]).iterdir()) == ["results.tgz"]
 
 
 def test_a_short_first_learning_call_skips_training(fake_bin: dict[str, str],
