@@ -714,6 +714,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"rewrote the policy table in {args.readme}")
         return 0 if any(done) else 1
     only_report = tables == ["report"]
+    trained: dict[tuple[str, str, int], str] = {}  # (kind, preset, seed) -> its run's camera
     try:
         rows = [] if only_report else rows_of([t for t in tables if t != "report"])
     except ExperimentError as e:
@@ -730,7 +731,8 @@ def main(argv: list[str] | None = None) -> int:
         for kind in args.terrain:  # an existing run would ignore the overrides: refuse
             for seed in args.seeds:
                 for preset in presets_of(rows):
-                    cam = _trained_camera(kind, preset, seed, overrides, args)
+                    cam = trained[kind, preset, seed] = _trained_camera(kind, preset, seed,
+                                                                        overrides, args)
                     try:
                         differ = config_conflicts(layout, kind, preset, seed, cam, overrides,
                                                   args.num_envs)
@@ -757,7 +759,7 @@ def main(argv: list[str] | None = None) -> int:
         for seed in args.seeds:
             for preset in presets_of(rows):
                 if not args.no_train:
-                    cameras = [_trained_camera(kind, preset, seed, overrides, args)]
+                    cameras = [trained[kind, preset, seed]]
                     train_run(layout, kind, preset, seed, cameras[0], overrides,
                               args.timesteps, args.num_envs, args.time_budget, say)
                 else:
