@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # One device call: the time-to-score benchmark (issue 8) on TERRAIN, training into the
-# experiments layout's run folder (results/runs/<terrain>/<ablation>-s0) so that
+# experiments layout's run folder (results/runs/<terrain>/<ablation>[-blind]-s<seed>, named
+# by time_to_score.py --results) so that
 # `python -m mjx_biped.experiments main --terrain <terrain> --no-train` evaluates the same
 # run for results/PAPER.md afterwards (issue 7), then packs results/ with only the latest
 # checkpoint of each run into $OUT/results.tgz, and the JSON beside it.
@@ -17,18 +18,12 @@ TARGET=${TARGET:-57.6}
 ABLATION=${ABLATION:-full}
 EVAL_TABLES=${EVAL_TABLES:-main}
 RESULTS=${RESULTS:-results}
-# The experiments layout names a run without the depth camera <ablation>-blind-s0.
-TAG=""
-for word in "$@"; do
-  case "$word" in env.depth.enabled=false|env.depth.enabled=False) TAG="-blind" ;; esac
-done
-RUN="$RESULTS/runs/$TERRAIN/$ABLATION$TAG-s0"
 mkdir -p "$RESULTS"
 . "$(dirname "$0")/jax_cache.sh"
 jax_cache_in  # JAX_CACHE_IN=.snap/jaxcache.tgz carries XLA's compile cache in
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$RESULTS/gpu.txt" 2>&1
 timeout $((BUDGET + 100)) python benchmarks/time_to_score.py --terrain "$TERRAIN" \
-  --target "$TARGET" --budget "$BUDGET" --ablation "$ABLATION" --run-dir "$RUN" \
+  --target "$TARGET" --budget "$BUDGET" --ablation "$ABLATION" --results "$RESULTS" \
   --json "$OUT/time_to_score_$TERRAIN.json" "$@" > "$RESULTS/time_to_score-$TERRAIN.log" 2>&1
 echo "time_to_score rc=$?" >> "$RESULTS/time_to_score-$TERRAIN.log"
 # PAPER.md rows of the trained run (500 trials each) while the device time lasts.

@@ -30,7 +30,7 @@ import time
 HERE = pathlib.Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))  # throughput.run_meta / write_rows
 
-from mjx_biped import evaluation, terrain, training  # noqa: E402
+from mjx_biped import evaluation, experiments, terrain, training  # noqa: E402
 
 
 def first_hit(rows: list[dict], target: float) -> dict | None:
@@ -82,6 +82,16 @@ def summarize_run(rows: list[dict], target: float) -> dict:
     }
 
 
+def run_dir_of(args: argparse.Namespace, cfg: training.TrainConfig) -> pathlib.Path:
+    """`--run-dir` as given, or the run folder the experiments layout of `--results` names
+    for this config (its camera read off the config itself, so any spelling of
+    env.depth.enabled names the same folder)."""
+    if args.run_dir is not None:
+        return pathlib.Path(args.run_dir)
+    layout = experiments.Layout(pathlib.Path(args.results))
+    return layout.run(args.terrain, args.ablation, cfg.seed, experiments.camera_of(cfg))
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = evaluation.argument_parser(prog="time_to_score.py", description=__doc__.split(
         "\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -100,7 +110,13 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--no-confirm", action="store_true",
                         help="skip the confirming evaluation (e.g. when the experiments "
                              "command evaluates the same checkpoint next)")
-    parser.add_argument("--run-dir", required=True, help="a new run directory")
+    where = parser.add_mutually_exclusive_group(required=True)
+    where.add_argument("--run-dir", help="a new run directory")
+    where.add_argument("--results", metavar="DIR",
+                       help="an experiments results folder: train into the run folder its "
+                            "layout names for the terrain, ablation, seed and camera "
+                            "(runs/<terrain>/<ablation>[-blind]-s<seed>), so that "
+                            "`python -m mjx_biped.experiments main --no-train` evaluates it")
     parser.add_argument("--json", required=True, help="where to write the result")
     parser.add_argument("overrides", nargs="*", metavar="KEY=VALUE",
                         help="TrainConfig overrides, as train.py takes them")
@@ -119,12 +135,12 @@ def main(argv: list[str] | None = None) -> int:
     for item in args.overrides:
         if "=" not in item:
             parser.error(f"{item!r} is not a KEY=VALUE override (e.g. ppo.num_envs=2048)")
-    run_dir = pathlib.Path(args.run_dir)
     try:
         cfg = training.resolve_config(args.terrain, args.overrides, ablation=args.ablation)
         cfg = dataclasses.replace(cfg, time_budget_s=args.budget,
                                   stop_at_pct=0.0 if args.keep_training else args.target)
         training.validate(cfg)
+        run_dir = run_dir_of(args, cfg)
         training.prepare_run(run_dir, cfg, resume=False)
     except training.UsageError as e:
         parser.error(str(e))

@@ -108,15 +108,18 @@ def test_first_learning_call(fake_bin: dict[str, str], tmp_path: pathlib.Path) -
 
 def test_time_to_score_call(fake_bin: dict[str, str], tmp_path: pathlib.Path) -> None:
     # The call planned for stairs (issue 8's benchmark into issue 7's experiments layout).
+    for step in ("000000001000", "000000002000"):  # as the training would leave them
+        (tmp_path / "results/runs/stairs/full-s0/checkpoints" / step).mkdir(parents=True)
     calls = _run("gpu_time_to_score.sh", fake_bin,
                  ["--keep-training", "--no-confirm", "ppo.num_envs=1024",
                   "env.curriculum.successes_to_advance=2", "num_evals=30"], tmp_path,
                  TERRAIN="stairs", BUDGET="440", RESULTS="results")
     assert [c[0] for c in calls] == ["benchmarks/time_to_score.py", "-m"]
     args = time_to_score.build_parser().parse_args(calls[0][1:])
-    assert (args.terrain, args.budget, args.run_dir) == ("stairs", 440.0,
-                                                         "results/runs/stairs/full-s0")
-    training.resolve_config(args.terrain, args.overrides, ablation=args.ablation, on_cpu=False)
+    assert (args.terrain, args.budget, args.results) == ("stairs", 440.0, "results")
+    cfg = training.resolve_config(args.terrain, args.overrides, ablation=args.ablation,
+                                  on_cpu=False)
+    assert time_to_score.run_dir_of(args, cfg) == pathlib.Path("results/runs/stairs/full-s0")
     assert calls[1][1] == "mjx_biped.experiments"
     _check_experiments(calls[1][2:])
     names = _members(pathlib.Path(fake_bin["OUT"]) / "results.tgz")
@@ -127,13 +130,18 @@ def test_time_to_score_call(fake_bin: dict[str, str], tmp_path: pathlib.Path) ->
 
 def test_a_blind_time_to_score_call_trains_the_blind_run(fake_bin: dict[str, str],
                                                          tmp_path: pathlib.Path) -> None:
-    # The run folder the experiments layout gives a run without the camera.
-    calls = _run("gpu_time_to_score.sh", fake_bin, ["--no-confirm", "env.depth.enabled=false"],
+    # The run folder the experiments layout gives a run without the camera, whatever the
+    # override's spelling ("0" as well as "false"), and a seed other than 0.
+    calls = _run("gpu_time_to_score.sh", fake_bin,
+                 ["--no-confirm", "env.depth.enabled=0", "seed=3"],
                  tmp_path, TERRAIN="flat", BUDGET="440", RESULTS="results")
     args = time_to_score.build_parser().parse_args(calls[0][1:])
-    assert args.run_dir == "results/runs/flat/full-blind-s0"
-    assert pathlib.Path(args.run_dir).name == experiments.Layout(
-        pathlib.Path("results")).run("flat", "full", 0, experiments.BLIND).name
+    cfg = training.resolve_config(args.terrain, args.overrides, ablation=args.ablation,
+                                  on_cpu=False)
+    run_dir = time_to_score.run_dir_of(args, cfg)
+    assert run_dir == pathlib.Path("results/runs/flat/full-blind-s3")
+    assert run_dir == experiments.Layout(pathlib.Path("results")).run(
+        "flat", "full", 3, experiments.BLIND)
 
 
 def test_experiment_call(fake_bin: dict[str, str], tmp_path: pathlib.Path) -> None:

@@ -55,6 +55,7 @@ BAD_INPUT = [
     (["--terrain", "ice"], ["--terrain", "stairs"]),
     (["ppo.num_envs"], ["KEY=VALUE"]),
     (["ppo.nope=3"], ["unknown config key"]),
+    (["--results", "results"], ["--results", "not allowed with", "--run-dir"]),
 ]
 
 
