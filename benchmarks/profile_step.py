@@ -152,6 +152,18 @@ def setting_label(setting: str) -> str:
     return f" [{setting}]" if setting.strip() else ""
 
 
+class Later:
+    """A row's argument made only when the row is reached, once."""
+
+    def __init__(self, make: Callable[[], Any]):
+        self._make, self._made, self._value = make, False, None
+
+    def get(self) -> Any:
+        if not self._made:
+            self._value, self._made = self._make(), True
+        return self._value
+
+
 def profile(kind: str, batch: int, inner: int, repeats: int, warm_steps: int,
             update_inner: int = 2,
             update_settings: tuple[str, ...] | list[str] = DEFAULT_UPDATE_SETTINGS,
@@ -216,9 +228,11 @@ def profile(kind: str, batch: int, inner: int, repeats: int, warm_steps: int,
         return jax.vmap(one)(d)
 
     seeing = wrappers.wrap_for_training(env)  # the same env with its camera on
-    seen = jax.block_until_ready(jax.jit(lambda s: jax.lax.fori_loop(
+    # Its warm walk compiles the camera's step (about a minute on an H100): made when its
+    # rows come, so that a run cut short by its limit still has every row before them.
+    seen = Later(lambda: jax.block_until_ready(jax.jit(lambda s: jax.lax.fori_loop(
         0, warm_steps, lambda _, x: seeing.step(x, zero), s))(
-            jax.jit(seeing.reset)(jax.random.split(jax.random.PRNGKey(0), batch))))
+            jax.jit(seeing.reset)(jax.random.split(jax.random.PRNGKey(0), batch)))))
     everyone = jnp.ones((batch,), bool)  # the budget's worth of envs respawned
 
     def period(s):  # one image period of wrapper steps: a tick and its off-ticks
@@ -251,6 +265,7 @@ def profile(kind: str, batch: int, inner: int, repeats: int, warm_steps: int,
                    update_inner)]
     step_ms = None
     for name, fn, arg, per_step, *calls in parts:
+        arg = arg.get() if isinstance(arg, Later) else arg
         compile_s, sec = _timed(fn, arg, calls[0] if calls else inner, repeats)
         ms = 1e3 * sec * per_step
         step_ms = ms if step_ms is None else step_ms

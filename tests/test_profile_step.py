@@ -64,3 +64,12 @@ def test_update_of_a_setting_uses_its_network_and_minibatch() -> None:
         moved = [float(np.max(np.abs(a - b))) for a, b in zip(
             jax.tree_util.tree_leaves(new), jax.tree_util.tree_leaves(params))]
         assert all(np.isfinite(moved)) and max(moved) > 0  # one finite Adam step was taken
+
+
+def test_a_later_argument_is_made_once_and_only_when_asked() -> None:
+    # The camera's warm walk (about a minute of compile) waits for its rows, so a profile
+    # cut short by its limit keeps every row before them.
+    made = []
+    later = profile_step.Later(lambda: made.append(1) or len(made) * 10)
+    assert made == []
+    assert (later.get(), later.get(), made) == (10, 10, [1])
