@@ -228,7 +228,7 @@ def profile(kind: str, batch: int, inner: int, repeats: int, warm_steps: int,
         return jax.vmap(one)(d)
 
     seeing = wrappers.wrap_for_training(env)  # the same env with its camera on
-    # Its warm walk compiles the camera's step (about a minute on an H100): made when its
+    # Its warm walk compiles the camera's step (44-57 s on an H200, throughput.py): made when its
     # rows come, so that a run cut short by its limit still has every row before them.
     seen = Later(lambda: jax.block_until_ready(jax.jit(lambda s: jax.lax.fori_loop(
         0, warm_steps, lambda _, x: seeing.step(x, zero), s))(

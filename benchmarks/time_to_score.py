@@ -10,6 +10,8 @@ checkpoint the run ended at is evaluated again with `--trials` (500); both are r
 
     python benchmarks/time_to_score.py --terrain stairs --target 57.6 --budget 540 \
         --run-dir /tmp/tts-stairs --json tts.json num_evals=40
+    python benchmarks/time_to_score.py --terrain stairs --results results --json tts.json
+        # into results/runs/stairs/full-s0, the run `experiments main --no-train` evaluates
 
 Wall-clock counts from the start of training (compile included; Python start-up and the
 confirming evaluation not). `compile_s_estimate` is the first epoch's time minus the median
