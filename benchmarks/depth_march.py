@@ -11,6 +11,7 @@ fractions of pixels within 1 cm and 5 cm, and the worst error, are reported. The
     python benchmarks/depth_march.py --samples 24 32 40 48 64 80 --json march.json
     python benchmarks/depth_march.py --samples 40 80 --batch 8192 --terrain stairs  # GPU
     python benchmarks/depth_march.py --samples 16 24 48 --band both   # the height band's effect
+    python benchmarks/depth_march.py --samples 16 24 40 --segments 0 8   # the crossing window's
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ sys.path.insert(0, str(HERE))  # throughput.run_meta / write_rows
 
 from mjx_biped import sensing, terrain  # noqa: E402
 from mjx_biped.config import EnvConfig  # noqa: E402
-from mjx_biped.env import BipedEnv, make_env  # noqa: E402
+from mjx_biped.env import BipedEnv, check_config, make_env  # noqa: E402
 
 
 def posed_state(env: BipedEnv, rng: np.random.Generator) -> Any:
@@ -125,6 +126,9 @@ def build_parser() -> argparse.ArgumentParser:
                         help="march only inside the terrain's height band in range "
                              "(depth.march_band; default on), over all of near..far (off), "
                              "or each count both ways")
+    parser.add_argument("--segments", type=int, nargs="+", default=None,
+                        help="crossing-window segments to try (depth.march_segments; 0 = "
+                             "off; default: the config's)")
     parser.add_argument("--json", default=None, help="write the rows here (atomically)")
     return parser
 
@@ -137,24 +141,33 @@ def main(argv: list[str] | None = None) -> int:
     bands = {"on": [True], "off": [False], "both": [False, True]}[args.band]
     if any(s < 2 for s in args.samples):
         parser.error(f"--samples must each be >= 2 (near and far), got {args.samples}")
+    segment_counts = args.segments or [EnvConfig().depth.march_segments]
+    for k in segment_counts:  # before anything is built: the env's own rule for the count
+        base = EnvConfig()
+        try:
+            check_config(dataclasses.replace(base, depth=dataclasses.replace(
+                base.depth, march_segments=k)))
+        except ValueError as err:
+            parser.error(f"--segments {k}: {err}")
     if args.batch < 0:
         parser.error(f"--batch must be >= 0, got {args.batch}")
     meta, rows = run_meta(), []
-    print(f"{'terrain':8} {'samples':>7} {'band':>4} {'<1cm':>7} {'<5cm':>7} {'max err':>8}"
+    print(f"{'terrain':8} {'samples':>7} {'band':>4} {'seg':>3} {'<1cm':>7} {'<5cm':>7} {'max err':>8}"
           + (f" {'ms/image':>9}" if args.batch else ""))
     for kind in args.terrain:
-        for samples, band in [(s, b) for s in args.samples for b in bands]:
+        for samples, band, segments in [(s, b, k) for s in args.samples for b in bands
+                                        for k in segment_counts]:
             base = EnvConfig()
             cfg = dataclasses.replace(base, depth=dataclasses.replace(
-                base.depth, march_samples=samples, march_band=band))
+                base.depth, march_samples=samples, march_band=band, march_segments=segments))
             env = make_env(kind, cfg, n_levels=1, n_variants=1, levels=(args.difficulty,))
             row = {"terrain": kind, "difficulty": args.difficulty, "samples": samples,
-                   "band": band, **accuracy(env, args.poses)}
+                   "band": band, "segments": segments, **accuracy(env, args.poses)}
             if args.batch:
                 sec, compile_s = image_seconds(env, args.batch, args.repeats)
                 row.update(batch=args.batch, ms_per_image=sec * 1e3, compile_s=compile_s)
             rows.append(row)
-            print(f"{kind:8} {samples:7d} {'on' if band else 'off':>4} "
+            print(f"{kind:8} {samples:7d} {'on' if band else 'off':>4} {segments:3d} "
                   f"{row['within_1cm']:7.2%} {row['within_5cm']:7.2%} "
                   f"{row['max_error_m']:8.3f}"
                   + (f" {row['ms_per_image']:9.2f}" if args.batch else ""), flush=True)

@@ -225,6 +225,12 @@ class DepthConfig:
     # the terrain within `far` of the camera, instead of over all of near..far: the same
     # samples closer together (sensing.march_heightfield).
     march_band: bool = True
+    # Then narrow each ray's march to where its first crossing can lie: the segments (of
+    # this many over its band part) that straddle the terrain's height bounds near them,
+    # from the first straddling one up to the first wholly below it
+    # (sensing.crossing_window). 0: off; else at least ceil((far - near) / 0.24 m), 8 here
+    # (each segment at most two 0.12 m height blocks long), the count that pays most.
+    march_segments: int = 0
     # Images rendered on an off-tick step for the envs that respawned on it (the wrapper),
     # so that a new episode's first observations show its new tile. 0: none; a respawned env
     # keeps its last episode's image until the next 20 Hz tick (up to 5 control steps), and

@@ -147,13 +147,15 @@ class BipedEnv(Env):
         self._min_swing_steps = max(1, int(round(0.4 * cfg.gait.step_time * cfg.sim.control_hz)))
         self._camera_dirs = jnp.asarray(sensing.camera_directions(cfg.depth))
         # Lowest and highest surface per block of cells: each image marches its rays only
-        # through the height band of the terrain in range (DepthConfig.march_band). Not
-        # built when no image uses it (about a second on the full grid).
+        # through the height band of the terrain in range (DepthConfig.march_band), and
+        # within it where a ray's first crossing can lie (march_segments). Not built when
+        # no image uses them (about a second on the full grid).
         self._height_blocks = None
-        if cfg.depth.enabled and cfg.depth.march_band:
+        if cfg.depth.enabled and (cfg.depth.march_band or cfg.depth.march_segments):
             block = max(1, int(round(sensing.BAND_BLOCK_M / grid.cell)))
-            block_lo, block_hi = sensing.height_blocks(grid.heights, block)
-            self._height_blocks = (jnp.asarray(block_lo), jnp.asarray(block_hi), block)
+            # check_config has held march_segments to what blocks of this size need.
+            self._height_blocks = sensing.make_height_blocks(
+                grid.heights, block, sensing.window_block_cells(grid.cell))
         self.depth_every = int(round(cfg.sim.control_hz / cfg.depth.rate_hz))
 
     # ---- Brax Env interface -----------------------------------------------------------
@@ -315,9 +317,10 @@ class BipedEnv(Env):
         return state.replace(obs=obs, info={**state.info, "env": info})
 
     @property
-    def height_blocks(self) -> tuple[jax.Array, jax.Array, int] | None:
-        """The terrain's per-block (lowest, highest) heights and cells per block that the
-        banded depth march reads (None unless depth and `depth.march_band` are on)."""
+    def height_blocks(self) -> sensing.HeightBlocks | None:
+        """The terrain's per-block (lowest, highest) heights, plain and over each block's
+        neighbourhood, that the depth march reads (None unless depth and
+        `depth.march_band` or `depth.march_segments` are on)."""
         return self._height_blocks
 
     def depth_rays(self, state: State) -> tuple[jax.Array, jax.Array]:

@@ -8,6 +8,8 @@ angles (the paper: "all angles except joint angles are in the world frame").
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -17,6 +19,7 @@ from mujoco import mjx
 from mjx_biped.config import DepthConfig, PathObsConfig
 from mjx_biped.paths import ground_height, point_at
 from mjx_biped.robot import Robot
+from mjx_biped.terrain import CELL
 
 # The robot state rs_t, in the order of the paper and SPEC. Named once, used everywhere.
 STATE_LAYOUT = (
@@ -179,6 +182,13 @@ def depth_rays(cfg: DepthConfig, directions: jax.Array, base_pos: jax.Array,
 # (height_blocks / height_band): small enough that a window of them hugs the terrain in
 # view, large enough that the window is a few hundred lookups against the march's ~10^5.
 BAND_BLOCK_M = 0.25
+# Side of the blocks whose neighbourhoods bound the surface under a crossing-window segment
+# (crossing_window): smaller blocks bound it more tightly, but each segment may then be
+# at most two of them long, so more segments are needed.
+# 0.12 m with 8 segments over near..far (the fewest it allows): closer to mj_ray on hurdles
+# and stairs than 0.25 m blocks, and 6 cm blocks or more segments were no closer
+# (benchmarks/RESULTS.md, "the crossing window").
+WINDOW_BLOCK_M = 0.12
 
 
 def height_blocks(heights: np.ndarray, block: int) -> tuple[np.ndarray, np.ndarray]:
@@ -205,6 +215,52 @@ def height_blocks(heights: np.ndarray, block: int) -> tuple[np.ndarray, np.ndarr
     return reduce(cell_lo, np.minimum), reduce(cell_hi, np.maximum)
 
 
+def dilate_blocks(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each block's (lowest, highest) taken over itself and its eight neighbours (edge blocks
+    repeated outward): bounds on the surface within one block side of any point of the
+    block, which is what `crossing_window` needs of a segment's midpoint. On the host."""
+    lo_p, hi_p = np.pad(lo, 1, mode="edge"), np.pad(hi, 1, mode="edge")
+    nx, ny = lo.shape
+    shifts = [(i, j) for i in range(3) for j in range(3)]
+    near_lo = np.min([lo_p[i: i + nx, j: j + ny] for i, j in shifts], axis=0)
+    near_hi = np.max([hi_p[i: i + nx, j: j + ny] for i, j in shifts], axis=0)
+    return near_lo, near_hi
+
+
+class HeightBlocks(NamedTuple):
+    """What the depth march knows of the terrain beyond its heights, built once per grid.
+
+    `lo`, `hi`: lowest and highest surface per block of `block` x `block` cells
+    (`height_blocks`), for the band; `near` (nbx, nby, 2): the (lowest, highest) per block
+    of `near_block` x `near_block` cells taken over each one's 3 x 3 neighbourhood
+    (`dilate_blocks`), for the crossing window.
+    """
+
+    lo: jax.Array
+    hi: jax.Array
+    block: int
+    near: jax.Array
+    near_block: int
+
+
+def make_height_blocks(heights: np.ndarray, block: int, near_block: int) -> HeightBlocks:
+    """The grid's HeightBlocks (on the host; about a second on the full grid)."""
+    lo, hi = height_blocks(heights, block)
+    near = np.stack(dilate_blocks(*height_blocks(heights, near_block)), axis=-1)
+    return HeightBlocks(jnp.asarray(lo), jnp.asarray(hi), block, jnp.asarray(near), near_block)
+
+
+def window_block_cells(cell: float) -> int:
+    """Cells per side of the crossing window's height blocks on a grid of `cell` metres."""
+    return max(1, int(round(WINDOW_BLOCK_M / cell)))
+
+
+def segments_needed(near: float, far: float, block_m: float) -> int:
+    """The fewest crossing-window segments over near..far whose half-length is at most one
+    block side, so that a segment lies within its midpoint block's neighbourhood."""
+    return max(1, int(np.ceil((far - near) / (2 * block_m) - 1e-9)))
+
+
 def height_band(block_lo: jax.Array, block_hi: jax.Array, block: int, cell: float,
                 grid_origin: jax.Array, center: jax.Array, radius: float
                 ) -> tuple[jax.Array, jax.Array]:
@@ -225,10 +281,81 @@ def height_band(block_lo: jax.Array, block_hi: jax.Array, block: int, cell: floa
     return jnp.min(lo), jnp.max(hi)
 
 
+def band_window(band: tuple[jax.Array, jax.Array], origin: jax.Array, dirs: jax.Array,
+                near: float, far: float) -> tuple[jax.Array, jax.Array]:
+    """(start, end) distances of the part of near..far where each ray is inside the height
+    band (lowest, highest): above it a ray cannot have met the surface, below it it must
+    have."""
+    lo, hi = band[0] - 1e-3, band[1] + 1e-3  # margin: strictly outside at the ends
+    dz, oz = dirs[:, 2], origin[2]
+    down = dz < -1e-6
+    # Rays that do not descend never leave the band downward; above it they never hit.
+    t_in = jnp.where(down, (oz - hi) / jnp.where(down, -dz, 1.0),
+                     jnp.where(oz <= hi, near, jnp.inf))
+    t_out = jnp.where(down, (oz - lo) / jnp.where(down, -dz, 1.0), jnp.inf)
+    return jnp.clip(t_in, near, far), jnp.clip(t_out, near, far)
+
+
+# Height slack (m) of the crossing window's tests: float rounding must not drop a crossing.
+WINDOW_SLACK = 1e-4
+
+
+def crossing_window(near: jax.Array, block: int, cell: float, grid_origin: jax.Array,
+                    origin: jax.Array, dirs: jax.Array, t_start: jax.Array, t_end: jax.Array,
+                    segments: int) -> tuple[jax.Array, jax.Array]:
+    """Each ray's march window start..end narrowed to where its first crossing can lie.
+
+    The window is cut into `segments` equal segments, each at most two block sides long
+    (`segments_needed`), so it lies within its midpoint block's 3 x 3 neighbourhood, whose
+    (lowest, highest) surface (`near`, (nbx, nby, 2): `dilate_blocks`) bounds the surface
+    under it. A segment whose ray heights straddle those bounds may hold a crossing; one
+    wholly above holds none; one wholly below comes after the crossing. Because the bounds
+    are conservative and the ray and the surface are continuous, the first crossing lies in
+    a straddling segment and before the first segment wholly below: the new window runs
+    from the first straddling segment's start to the start of the first wholly-below
+    segment after it (or the old end). A ray that straddles nowhere, or starts wholly
+    below, gets the zero-length window at its start (it misses, or reads its start, as
+    `march_heightfield` says). The march's samples then lie closer together where the
+    surface can be: on stairs and hurdles, where the band alone spans the whole height of
+    the terrain in range.
+    """
+    nbx, nby = near.shape[:2]
+    span = t_end - t_start
+    n = dirs.shape[0]
+
+    def edge(k: jax.Array) -> jax.Array:  # distance of segment boundary k, 0..S
+        return t_start + span * (k.astype(jnp.float32) / segments)
+
+    # One segment at a time, elementwise over the rays, like the march (a (rays, segments)
+    # array reduced over its short last axis is several times slower in XLA:CPU).
+    def body(k, carry):
+        first, stop, below_0 = carry
+        t0, t1 = edge(k), edge(k + 1)
+        z0, z1 = origin[2] + t0 * dirs[:, 2], origin[2] + t1 * dirs[:, 2]
+        xy = origin[:2] + (0.5 * (t0 + t1))[:, None] * dirs[:, :2]
+        g = jnp.maximum((xy - grid_origin) / cell, 0.0)  # ground_height clamps below 0 too
+        bx = jnp.minimum(jnp.floor(g[:, 0]).astype(jnp.int32) // block, nbx - 1)
+        by = jnp.minimum(jnp.floor(g[:, 1]).astype(jnp.int32) // block, nby - 1)
+        bounds = near[bx, by]  # (n, 2): one read for both bounds
+        lo, hi = bounds[:, 0], bounds[:, 1]
+        straddle = (jnp.minimum(z0, z1) <= hi + WINDOW_SLACK) & (
+            jnp.maximum(z0, z1) >= lo - WINDOW_SLACK)
+        below = jnp.maximum(z0, z1) < lo - WINDOW_SLACK
+        first = jnp.where((first == segments) & straddle, k, first)
+        stop = jnp.where((stop == segments) & (first < segments) & below, k, stop)
+        return first, stop, jnp.where(k == 0, below, below_0)
+
+    none = jnp.full(n, segments, jnp.int32)
+    first, stop, below_0 = jax.lax.fori_loop(0, segments, body,
+                                             (none, none, jnp.zeros(n, bool)))
+    empty = below_0 | (first == segments)
+    return jnp.where(empty, t_start, edge(first)), jnp.where(empty, t_start, edge(stop))
+
+
 def march_heightfield(heights: jax.Array, cell: float, grid_origin: jax.Array,
                       origin: jax.Array, dirs: jax.Array, near: float, far: float,
-                      samples: int, band: tuple[jax.Array, jax.Array] | None = None
-                      ) -> jax.Array:
+                      samples: int, band: tuple[jax.Array, jax.Array] | None = None,
+                      window: tuple[HeightBlocks, int] | None = None) -> jax.Array:
     """Distance along each ray to the heightfield surface (far where none within range).
 
     Samples the ray at `samples` evenly spaced distances, finds the first sample below the
@@ -240,20 +367,18 @@ def march_heightfield(heights: jax.Array, cell: float, grid_origin: jax.Array,
     height within reach (`height_band`), each ray is marched only over the part of
     near..far where it is inside that height range: above it the ray cannot have met the
     surface, below it it must have. The same samples then lie closer together (on flat
-    ground the part is a few millimetres), so fewer buy the same accuracy.
+    ground the part is a few millimetres), so fewer buy the same accuracy. With `window` =
+    (the grid's HeightBlocks, segments) each ray's part is narrowed further to where its
+    first crossing can lie (`crossing_window`).
     """
     n = dirs.shape[0]
     t_start, t_end = jnp.full(n, near), jnp.full(n, far)
     if band is not None:
-        lo, hi = band[0] - 1e-3, band[1] + 1e-3  # margin: strictly outside at the ends
-        dz, oz = dirs[:, 2], origin[2]
-        down = dz < -1e-6
-        # Rays that do not descend never leave the band downward; above it they never hit.
-        t_in = jnp.where(down, (oz - hi) / jnp.where(down, -dz, 1.0),
-                         jnp.where(oz <= hi, near, jnp.inf))
-        t_out = jnp.where(down, (oz - lo) / jnp.where(down, -dz, 1.0), jnp.inf)
-        t_start = jnp.clip(t_in, near, far)
-        t_end = jnp.clip(t_out, near, far)
+        t_start, t_end = band_window(band, origin, dirs, near, far)
+    if window is not None:
+        blocks, segments = window
+        t_start, t_end = crossing_window(blocks.near, blocks.near_block, cell, grid_origin,
+                                         origin, dirs, t_start, t_end, segments)
     step = (t_end - t_start) / (samples - 1)
 
     def gap(t: jax.Array) -> jax.Array:  # ray height above the surface at distance t
@@ -287,17 +412,19 @@ def march_heightfield(heights: jax.Array, cell: float, grid_origin: jax.Array,
 
 def terrain_ray_distances(cfg: DepthConfig, heights: jax.Array, cell: float,
                           grid_origin: jax.Array, origin: jax.Array, dirs: jax.Array,
-                          blocks: tuple[jax.Array, jax.Array, int] | None = None
-                          ) -> jax.Array:
+                          blocks: HeightBlocks | None = None) -> jax.Array:
     """Distance along each ray to the heightfield (`cfg.far` where none within range): the
-    march, banded when `blocks` are given and `cfg.march_band` is on (see depth_image)."""
-    band = None
+    march, banded when `blocks` are given and `cfg.march_band` is on, and windowed when
+    `cfg.march_segments` is too (see depth_image)."""
+    band = window = None
     if blocks is not None and cfg.march_band:
         # Any point of a ray within `far` of the camera is within `far` of it horizontally.
-        band = height_band(blocks[0], blocks[1], blocks[2], cell, grid_origin, origin[:2],
+        band = height_band(blocks.lo, blocks.hi, blocks.block, cell, grid_origin, origin[:2],
                            cfg.far)
+    if blocks is not None and cfg.march_segments:
+        window = (blocks, cfg.march_segments)
     return march_heightfield(heights, cell, grid_origin, origin, dirs, cfg.near, cfg.far,
-                             cfg.march_samples, band)
+                             cfg.march_samples, band, window)
 
 
 def geomgroup_mask(groups: tuple[int, ...]) -> tuple[int, ...]:
@@ -333,6 +460,14 @@ def check_depth(cfg: DepthConfig) -> None:
                         f"{cfg.near} and {cfg.far}")
     if cfg.march_samples < 2:
         problems.append(f"depth.march_samples must be >= 2, got {cfg.march_samples}")
+    if cfg.near < cfg.far:  # else reported above
+        block_m = window_block_cells(CELL) * CELL
+        need = segments_needed(cfg.near, cfg.far, block_m)
+        if cfg.march_segments != 0 and not cfg.march_segments >= need:
+            problems.append(
+                f"depth.march_segments must be 0 (no crossing window) or >= {need} for "
+                f"near..far of {cfg.far - cfg.near:g} m (each segment at most two "
+                f"{block_m:g} m height blocks long), got {cfg.march_segments}")
     if cfg.respawn_budget < 0:
         problems.append(f"depth.respawn_budget must be >= 0 images (0 = none), got "
                         f"{cfg.respawn_budget}")
@@ -373,12 +508,12 @@ def robot_ray_distances(model: mjx.Model, data: mjx.Data, origin: jax.Array, dir
 
 def depth_image(cfg: DepthConfig, model: mjx.Model, data: mjx.Data, directions: jax.Array,
                 heights: jax.Array, cell: float, grid_origin: jax.Array, robot: Robot,
-                blocks: tuple[jax.Array, jax.Array, int] | None = None) -> jax.Array:
+                blocks: HeightBlocks | None = None) -> jax.Array:
     """The (H, W, 1) depth image in [0, 1] for one env's state.
 
-    `blocks` = (`height_blocks` lowest, highest, cells per block) of the grid: with it (and
-    `cfg.march_band`) each ray is marched only inside the height band of the terrain
-    within the camera's range.
+    `blocks`: the grid's HeightBlocks. With them and `cfg.march_band` each ray is marched
+    only inside the height band of the terrain within the camera's range, and with
+    `cfg.march_segments` only where its first crossing can lie within that.
     """
     pos, _, rpy = base_pose(data, robot)
     origin, dirs = depth_rays(cfg, directions, pos, rpy[2])

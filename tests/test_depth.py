@@ -22,6 +22,7 @@ from mjx_biped.robot import JOINT_NAMES
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent.parent / "benchmarks"))
 # The random poses and the mj_ray reference are the march benchmark's (one copy of each).
 import depth_march  # noqa: E402
+from conftest import assert_benchmark_usage_error, first_as_script  # noqa: E402
 
 N_POSES = 3
 
@@ -182,6 +183,94 @@ def test_banded_march_is_exact_on_a_plane_with_two_samples() -> None:
     assert np.abs(np.asarray(march(48))[in_range] - expected[in_range]).max() < 1e-3
 
 
+def _blocky_heights(rng: np.random.Generator) -> np.ndarray:
+    """A 6 x 4 m grid (2 cm cells) of flat-topped boxes, risers and thin walls, as the
+    stairs, steps and hurdles have, with a little roughness."""
+    coarse = rng.choice([0.0, 0.0, 0.15, 0.3, 0.45, -0.5], size=(15, 10))
+    h = np.kron(coarse, np.ones((20, 20)))  # 0.4 m boxes
+    walls = rng.integers(0, 300, 6)
+    h[walls] = h[walls] + 0.25  # 2 cm thick walls across the grid
+    return (h + rng.uniform(0.0, 0.005, h.shape)).astype(np.float32)
+
+
+def test_crossing_window_holds_every_first_crossing() -> None:
+    """On blocky terrain and rays from the camera at random places: where a ray crosses the
+    surface within its band part, the first crossing (a 1 mm march) lies inside the
+    narrowed window; a ray given the zero-length window crosses nowhere in its band part
+    (or starts under the surface); and the windowed march finds what a dense march does."""
+    from mjx_biped.paths import ground_height
+
+    rng = np.random.default_rng(4)
+    h = _blocky_heights(rng)
+    hj, cell, zero = jnp.asarray(h), 0.02, jnp.zeros(2)
+    blocks = sensing.make_height_blocks(h, 12, sensing.window_block_cells(cell))
+    cfg = EnvConfig().depth
+    segments = sensing.segments_needed(cfg.near, cfg.far, blocks.near_block * cell)
+    assert segments == 8
+    dirs0 = sensing.camera_directions(cfg)
+
+    @jax.jit
+    def windows(origin, dirs):
+        band = sensing.height_band(blocks.lo, blocks.hi, 12, cell, zero, origin[:2], cfg.far)
+        t0, t1 = sensing.band_window(band, origin, dirs, cfg.near, cfg.far)
+        w0, w1 = sensing.crossing_window(blocks.near, blocks.near_block, cell, zero, origin,
+                                         dirs, t0, t1, segments)
+        # the first crossing in t0..t1 by 1 mm steps (inf: none)
+        ts = t0[:, None] + jnp.arange(0.0, cfg.far - cfg.near + 1e-3, 1e-3)[None]
+        ts = jnp.minimum(ts, t1[:, None])
+        p = origin + ts[..., None] * dirs[:, None]
+        under = p[..., 2] <= ground_height(hj, cell, zero, p[..., :2])
+        first = jnp.where(jnp.any(under, 1), ts[jnp.arange(ts.shape[0]), jnp.argmax(under, 1)],
+                          jnp.inf)
+        march = functools.partial(sensing.march_heightfield, hj, cell, zero, origin, dirs,
+                                  cfg.near, cfg.far, 24, band)
+        return t0, t1, w0, w1, first, march(), march(window=(blocks, segments))
+
+    checked = crossing = good_w = good_p = 0
+    widths = []
+    for _ in range(12):
+        yaw = rng.uniform(-np.pi, np.pi)
+        c, s_ = np.cos(yaw), np.sin(yaw)
+        dirs = dirs0 @ np.array([[c, -s_, 0.0], [s_, c, 0.0], [0.0, 0.0, 1.0]]).T
+        xy = rng.uniform([0.5, 0.5], [5.5, 3.5])
+        ground = float(h[int(xy[0] / cell), int(xy[1] / cell)])
+        origin = np.array([*xy, ground + rng.uniform(0.8, 1.2)], np.float32)
+        t0, t1, w0, w1, first, plain, windowed = (np.asarray(a) for a in windows(
+            jnp.asarray(origin), jnp.asarray(dirs, jnp.float32)))
+        found = np.isfinite(first)
+        inside = first == t0
+        # the window holds every first crossing (within the reference's 1 mm step)
+        assert np.all(w0[found] <= first[found] + 1e-4)
+        assert np.all(first[found] <= w1[found] + 1e-3)
+        # a zero-length window: no crossing, or under the surface at the start
+        empty = w1 <= w0
+        assert np.all(~found[empty] | inside[empty])
+        # the windowed march finds the crossings at least as well as the plain one
+        near_ref = found & (first < cfg.far - 0.01)
+        good_w += int(np.sum(np.abs(windowed - first)[near_ref] < 0.01))
+        good_p += int(np.sum(np.abs(plain - first)[near_ref] < 0.01))
+        checked += dirs.shape[0]
+        crossing += int(found.sum())
+        assert np.all(w0 >= t0 - 1e-6) and np.all(w1 <= t1 + 1e-6)
+        widths.append(np.mean(w1[found] - w0[found]) / np.mean(t1[found] - t0[found]))
+    assert crossing > 0.5 * checked
+    # The window is a fraction of the band's part (0.60 at this seed) and its 24 samples
+    # find more crossings within 1 cm (94.0% against 90.4% at this seed).
+    assert np.mean(widths) < 0.75, widths
+    assert good_w > good_p + 0.02 * crossing
+
+
+def test_windowed_image_matches_mj_ray_on_hurdles() -> None:
+    """The image with the crossing window (depth.march_segments=8, 24 samples) against
+    plain MuJoCo's mj_ray on the terrain whose thin walls the march finds hardest."""
+    base = EnvConfig()
+    cfg = dataclasses.replace(base, depth=dataclasses.replace(
+        base.depth, march_samples=24, march_segments=8))
+    env = make_env("hurdles", cfg, n_levels=1, n_variants=1, levels=(10,))
+    frac = depth_march.accuracy(env, N_POSES, seed=7)["within_1cm"]
+    assert frac >= 0.99, f"only {frac:.4f} of pixels within 1 cm of mj_ray"
+
+
 def test_image_is_the_nearer_of_its_two_halves(envs):
     """render = the nearer of the terrain march and the robot's rays, clipped and scaled
     (the split benchmarks/profile_step.py times part by part)."""
@@ -271,11 +360,25 @@ def test_mj_ray_mask_keeps_the_terrain_and_refuses_a_clash(envs):
     ("env.depth.march_samples=1", "depth.march_samples must be >= 2"),
     ("env.depth.near=2.5", "0 < near < far"),
     ("env.depth.respawn_budget=-1", "depth.respawn_budget must be >= 0 images (0 = none)"),
+    ("env.depth.march_segments=4", "depth.march_segments must be 0 (no crossing window) or >= 8"),
+    ("env.depth.march_segments=-1", "got -1"),
 ])
 def test_bad_depth_settings_are_one_line_usage_errors(override, fragment):
     from mjx_biped.training import UsageError, resolve_config
     with pytest.raises(UsageError, match=fragment.replace("(", r"\(").replace(")", r"\)")):
         resolve_config("flat", [override])
+
+
+@pytest.mark.parametrize("args, words, as_script", first_as_script([
+    (["--segments", "4"], ["--segments 4", "depth.march_segments must be 0", ">= 8"]),
+    (["--segments", "0", "-1"], ["--segments -1", "got -1"]),
+    (["--samples", "1"], ["--samples must each be >= 2"]),
+    (["--batch", "-1"], ["--batch must be >= 0"]),
+]))
+def test_depth_march_bad_input_is_a_usage_error(args, words, as_script, tmp_path, capsys):
+    out = tmp_path / "march.json"
+    assert_benchmark_usage_error("depth_march.py", [*args, "--json", str(out)], words, [out],
+                                 None if as_script else capsys)
 
 
 def _wrapped(env, budget: int):

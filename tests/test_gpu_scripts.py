@@ -25,6 +25,7 @@ import train_throughput  # noqa: E402
 
 from mjx_biped import config as C  # noqa: E402
 from mjx_biped import evaluation, experiments, training  # noqa: E402
+from mjx_biped.env import check_config  # noqa: E402
 
 # Records argv (unit-separated) and, like train.py, makes two checkpoints in any --run-dir.
 FAKE_PYTHON = """#!/usr/bin/env bash
@@ -243,7 +244,7 @@ def _check_speed_call(call: list[str]) -> str:
         return "bf16" if "ppo.network_dtype=bfloat16" in args.overrides else "train"
     if script == "throughput.py":
         args = throughput.build_parser().parse_args(argv)
-        C.with_overrides(C.EnvConfig(), args.overrides)
+        check_config(C.with_overrides(C.EnvConfig(), args.overrides))
         if args.no_humanoid:  # the depth stage's second half: with and without depth
             assert args.batch == [8192] and not args.no_depth
             return "depth"
@@ -258,7 +259,10 @@ def _check_speed_call(call: list[str]) -> str:
             training.resolve_config(args.terrain, words, on_cpu=False)
         return "profile"
     if script == "depth_march.py":
-        assert depth_march.build_parser().parse_args(argv).batch == 8192
+        args = depth_march.build_parser().parse_args(argv)
+        assert args.batch == 8192
+        for k in args.segments:
+            check_config(C.with_overrides(C.EnvConfig(), [f"depth.march_segments={k}"]))
         return "depth"
     assert script == "physics_settings.py", call
     args = physics_settings.build_parser().parse_args(argv)
@@ -274,9 +278,10 @@ def test_speed_call(fake_bin: dict[str, str], tmp_path: pathlib.Path) -> None:
         "train", "profile", "depth", "depth", "depth", "bf16", "physics", "env"]
     train = train_throughput.build_parser().parse_args(calls[0][1:])
     assert train.batch == [8192, 4096] and not train.no_compare  # beside raw env and humanoid
-    # the depth stage: the wrapper at the default march, then at 32 samples
+    # the depth stage: the wrapper at the default march, then at 32 samples in the window
     assert [throughput.build_parser().parse_args(c[1:]).overrides for c in calls[3:5]] == [
-        [], ["depth.march_samples=32"]]
+        [], ["depth.march_samples=32", "depth.march_segments=8"]]
+    assert depth_march.build_parser().parse_args(calls[2][1:]).segments == [0, 8]
     assert physics_settings.build_parser().parse_args(calls[6][1:]).setting == [
         "", "sim.solver_iterations=2", "sim.solver_iterations=1"]
     stages = (work / "stages.txt").read_text().splitlines()
