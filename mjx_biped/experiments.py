@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
+import functools
 import json
 import os
 import pathlib
@@ -195,9 +196,14 @@ def presets_of(rows: list[Row]) -> list[str]:
     return list(dict.fromkeys(r.preset for r in rows))
 
 
+@functools.cache
 def commit_id() -> str:
     """The commit being measured: MJX_BIPED_COMMIT where set (the device copy of the tree has
-    no .git), else git's short hash, with "-dirty" when the tree has uncommitted changes."""
+    no .git), else git's short hash, with "-dirty" when the tree has uncommitted changes.
+
+    Read once per process (main reads it first): the code a long evaluation runs is the
+    code it imported at its start, not what the tree holds when a record is written hours
+    later."""
     if os.environ.get("MJX_BIPED_COMMIT"):
         return os.environ["MJX_BIPED_COMMIT"]
     try:
@@ -681,6 +687,7 @@ def _trained_camera(kind: str, preset: str, seed: int, overrides: list[str], arg
 
 
 def main(argv: list[str] | None = None) -> int:
+    commit_id()  # pinned before any work (see commit_id)
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
     # KEY=VALUE overrides may stand anywhere (even after `--terrain a b`, whose nargs would

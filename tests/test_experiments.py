@@ -270,3 +270,16 @@ def test_committed_policies_are_whole() -> None:
     text = (repo / "README.md").read_text()
     table = text.split(experiments.README_BEGIN, 1)[1].split(experiments.README_END, 1)[0]
     assert table.strip() == experiments.policies_table(repo / "policies", repo).strip()
+
+
+def test_the_commit_is_read_once_per_process(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A record names the commit the process started with: a tree edited (or committed)
+    during an hours-long evaluation does not change what its later records say."""
+    experiments.commit_id.cache_clear()
+    monkeypatch.setenv("MJX_BIPED_COMMIT", "abc1234")
+    try:
+        assert experiments.commit_id() == "abc1234"
+        monkeypatch.setenv("MJX_BIPED_COMMIT", "def5678")
+        assert experiments.commit_id() == "abc1234"
+    finally:
+        experiments.commit_id.cache_clear()
