@@ -204,36 +204,39 @@ def test_effort_reported_per_step_over_finished_episodes() -> None:
     assert "train/guide_lift" not in training.report_row(0, {}, None, None, 1.0, 1.0)
 
 
-def test_env_caps_the_gantry_lift_at_max_lift() -> None:
-    """With guide.max_lift the env's gantry never lifts more than that share of the weight
-    (a zero policy under the full guide sags into the cap and reaches it), and the wrench the
-    env applies is capped too."""
+@pytest.fixture(scope="module")
+def capped() -> tuple[object, dict]:
+    """A zero policy's first second under the full guide with both of the gantry's caps
+    (guide.max_lift=0.1, guide.max_righting=0.005): one env and one compile for the two
+    tests below. Each cap binds on its own axes (lift: z force; righting: roll and pitch
+    torque), and the zero policy sags and leans into both."""
     import mjx_biped
     from mjx_biped import config as config_lib
     from mjx_biped.config import EnvConfig
 
-    cfg = config_lib.with_overrides(EnvConfig(), ["depth.enabled=false", "guide.max_lift=0.1"])
+    cfg = config_lib.with_overrides(EnvConfig(), ["depth.enabled=false", "guide.max_lift=0.1",
+                                                  "guide.max_righting=0.005"])
     env = mjx_biped.make_env("flat", cfg, **ENV_KW)
     state = jax.jit(env.reset_at)(jax.random.PRNGKey(1), make_levels(1, guide=1.0))
     _, rec = make_rollout(env)(state, jnp.zeros(env.action_size), 120)
+    return env, rec
+
+
+def test_env_caps_the_gantry_lift_at_max_lift(capped) -> None:
+    """With guide.max_lift the env's gantry never lifts more than that share of the weight
+    (a zero policy under the full guide sags into the cap and reaches it), and the wrench the
+    env applies is capped too."""
+    env, rec = capped
     lift = rec["metrics"]["guide_lift"][:120]
     assert lift.max() == pytest.approx(0.1, abs=1e-5)  # it reaches the cap and stays under
     assert 0.05 < lift.mean() <= 0.1 + 1e-6
     np.testing.assert_allclose(rec["xfrc_base"][:120, 2].max(), 0.1 * env.weight, rtol=1e-4)
 
 
-def test_env_caps_the_righting_torque_at_max_righting() -> None:
+def test_env_caps_the_righting_torque_at_max_righting(capped) -> None:
     """With guide.max_righting the gantry's roll and pitch torque never passes that lever arm
     times the weight: a zero policy under the full guide leans into the cap."""
-    import mjx_biped
-    from mjx_biped import config as config_lib
-    from mjx_biped.config import EnvConfig
-
-    cfg = config_lib.with_overrides(EnvConfig(),
-                                    ["depth.enabled=false", "guide.max_righting=0.005"])
-    env = mjx_biped.make_env("flat", cfg, **ENV_KW)
-    state = jax.jit(env.reset_at)(jax.random.PRNGKey(1), make_levels(1, guide=1.0))
-    _, rec = make_rollout(env)(state, jnp.zeros(env.action_size), 120)
+    env, rec = capped
     righting = rec["metrics"]["guide_righting"][:120]
     assert righting.max() == pytest.approx(0.005, rel=1e-4)
     applied = np.hypot(rec["xfrc_base"][:120, 3], rec["xfrc_base"][:120, 4])
