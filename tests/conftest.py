@@ -18,6 +18,14 @@ import os
 import pathlib
 from collections.abc import Callable
 
+# LLVM optimisation off in every test process and subprocess: the suite is mostly compiling
+# (env.step, the wrapper, Brax's epoch) and little running, and on 2 cores this cut
+# test_curriculum + test_env + test_depth from 340 s to 274 s. Set before JAX starts its CPU
+# backend, which reads XLA_FLAGS once.
+NO_LLVM_OPT = "--xla_backend_optimization_level=0"
+if NO_LLVM_OPT not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {NO_LLVM_OPT}".strip()
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -189,7 +197,8 @@ def fake_checkpoint(directory: pathlib.Path, step: int = 10) -> pathlib.Path:
 def subprocess_env(cache: pathlib.Path, devices: int | None = None) -> dict:
     """The environment of a CPU train.py / eval.py subprocess in the tests.
 
-    LLVM optimisation off: a third less compile time, and these tiny runs barely execute.
+    LLVM optimisation off (NO_LLVM_OPT, inherited from this process's XLA_FLAGS): a third
+    less compile time, and these tiny runs barely execute.
     The persistent cache `cache` serves later subprocesses what earlier ones compiled (Brax's
     epoch holds host callbacks, so JAX cannot cache that part). `devices` emulates that many
     CPU devices; XLA_FLAGS are part of the cache key.
@@ -202,7 +211,7 @@ def subprocess_env(cache: pathlib.Path, devices: int | None = None) -> dict:
             "JAX_COMPILATION_CACHE_DIR": str(cache),
             "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
             "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "-1",
-            "XLA_FLAGS": (flags + " --xla_backend_optimization_level=0").strip()}
+            "XLA_FLAGS": flags.strip()}
 
 
 def first_as_script(cases: list[tuple[list[str], list[str]]]
