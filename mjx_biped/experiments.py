@@ -564,6 +564,8 @@ def export_policy(layout: Layout, kind: str, seed: int, policies: pathlib.Path,
         _write_json(tmp / "policy.json", policy)
         if frames:
             _walk_picture(tmp, kind, main, say)
+        else:
+            _keep_walk_picture(out, tmp, policy["params_digest"])
         if out.exists():
             old = policies / f".{kind}.old-{os.getpid()}"
             os.replace(out, old)
@@ -580,6 +582,18 @@ def export_policy(layout: Layout, kind: str, seed: int, policies: pathlib.Path,
 
 
 WALK_TRIALS = 3  # trials of the export's walk.png rollout (the picture shows the first)
+
+
+def _keep_walk_picture(old: pathlib.Path, new: pathlib.Path, digest: str) -> None:
+    """Without frames (`--no-frames`), carry the old folder's walk.png over when it shows
+    the same parameters, so re-exporting for new evaluation records keeps its picture; a
+    picture of other parameters is left behind (it would show another policy)."""
+    try:
+        same = json.loads((old / "policy.json").read_text())["params_digest"] == digest
+    except (OSError, ValueError, KeyError):
+        return
+    if same and (old / "walk.png").is_file():
+        shutil.copyfile(old / "walk.png", new / "walk.png")
 
 
 def _walk_picture(folder: pathlib.Path, kind: str, main: dict, say: Callable[[str], None]
@@ -669,7 +683,8 @@ def build_parser() -> Any:
     parser.add_argument("--readme", default="README.md",
                         help="export: the README whose policy table is rewritten")
     parser.add_argument("--no-frames", action="store_true",
-                        help="export: skip walk.png (it needs OpenGL)")
+                        help="export: render no walk.png (it needs OpenGL); the old one "
+                             "stays if it shows the same parameters")
     parser.add_argument("--no-train", action="store_true",
                         help="evaluate the runs that exist, train nothing")
     # For --help only: main takes the KEY=VALUE words out of argv before parsing.

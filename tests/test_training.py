@@ -611,6 +611,14 @@ def test_experiments_evaluate_and_report_a_finished_run(run: dict, tmp_path: pat
     assert "(policies/flat/walk.png)" in text
     assert experiments.export_policy(layout, "flat", 0, policies, said.append)  # replaces
     assert len(list(policies.iterdir())) == 1
+    # --no-frames on the same parameters keeps their picture; on other parameters drops it
+    picture = (folder / "walk.png").read_bytes()
+    assert experiments.export_policy(layout, "flat", 0, policies, said.append, frames=False)
+    assert (folder / "walk.png").read_bytes() == picture
+    stale = json.loads((folder / "policy.json").read_text())
+    (folder / "policy.json").write_text(json.dumps({**stale, "params_digest": "other"}))
+    assert experiments.export_policy(layout, "flat", 0, policies, said.append, frames=False)
+    assert not (folder / "walk.png").exists() and not list(policies.glob(".*"))
 
 
 def test_reading_a_checkpoint_logs_no_read_only_warning(caplog):
