@@ -55,6 +55,7 @@ from typing import Any, Callable
 import numpy as np
 
 from mjx_biped import evaluation, terrain
+from mjx_biped.config import CurriculumStage
 
 # The paper's numbers (percentage of total distance, 500 trials, d10 unless the row says).
 PAPER: dict[str, dict[str, float]] = {
@@ -316,12 +317,15 @@ def evaluate_row(layout: Layout, kind: str, row: Row, seed: int, camera: str, tr
     if out.exists():
         old = json.loads(out.read_text())
         if old.get("env_steps") == step and old.get("trials") == trials:
+            if "train_curriculum" not in old:  # a record from before the field: add it
+                old["train_curriculum"] = train_curriculum(training.read_checkpoint(run_dir)[1])
+                _write_json(out, old)
             return old
     policy, cfg = evaluation.load_policy(str(run_dir))
     env = evaluation.eval_env_for(cfg, row.difficulty)
     result = evaluation.evaluate(policy, env, trials=trials, difficulty=row.difficulty,
                                  perturb=row.perturb, seed=seed)
-    meta = training.read_checkpoint(run_dir)[2]
+    _, levels, meta = training.read_checkpoint(run_dir)
     metrics = training.read_metrics(run_dir / "metrics.jsonl")
     record = {
         "label": row.label, "terrain": kind, "preset": row.preset, "seed": seed,
@@ -334,6 +338,7 @@ def evaluate_row(layout: Layout, kind: str, row: Row, seed: int, camera: str, tr
         "paper_distance_pct": PAPER.get(row.label, {}).get(kind),
         "env_steps": step, "train_wall_s": float(meta.get("wall_s", 0.0)),
         "train_steps_per_s": _mean_sps(metrics),
+        "train_curriculum": train_curriculum(levels),
         "num_envs": cfg.ppo.num_envs, "depth": cfg.env.depth.enabled,
         "card": training.device_kind(),
         "train_cards": meta.get("cards", [training.UNRECORDED_CARD]), "commit": commit_id(),
@@ -353,6 +358,44 @@ def evaluate_row(layout: Layout, kind: str, row: Row, seed: int, camera: str, tr
     say(f"{kind} {row.label} ({camera}): {record['distance_pct']:.1f}% (paper "
         f"{record['paper_distance_pct']}) after {step:,} steps")
     return record
+
+
+def train_curriculum(levels: dict | None) -> dict | None:
+    """Where the run's curriculum stood at the evaluated checkpoint: the fraction of envs in
+    each stage ("1", "2", "3", "done") and the mean difficulty, guide and perturbation
+    levels. None for a checkpoint without per-env levels."""
+    if not levels or "stage" not in levels:
+        return None
+    stage = np.asarray(levels["stage"]).reshape(-1)
+    names = {int(s): str(int(s)) for s in CurriculumStage}
+    names[int(CurriculumStage.DONE)] = "done"
+    out: dict = {"stages": {names[int(s)]: float(np.mean(stage == s))
+                            for s in sorted(set(stage.tolist())) if int(s) in names}}
+    for key in ("difficulty", "guide", "perturb"):
+        if key in levels:
+            out[f"{key}_mean"] = float(np.mean(levels[key]))
+    return out
+
+
+def _unfinished(records: list[dict]) -> str:
+    """The mark after a cell's number where its policies' curricula had not ended: ' stage 3
+    at 412 N' (the stage most envs were in; the mean push level in stage 3), or ' k of n
+    unfinished' over several seeds ('' when all ended or the records do not say).
+
+    The paper's numbers are of finished curricula; one of ours that stopped short (a
+    +-1000 N evaluation of a policy that trained under 412 N pushes, say) is marked where
+    it stands."""
+    states = [r.get("train_curriculum") for r in records]
+    open_ = [c for c in states if c and c.get("stages", {}).get("done", 0.0) < 1.0]
+    if not open_:
+        return ""
+    if len(records) > 1:
+        return f" {len(open_)} of {len(records)} unfinished"
+    stages = {k: v for k, v in open_[0]["stages"].items() if k != "done"}
+    most = max(stages, key=stages.get)
+    push = (f" at {open_[0]['perturb_mean']:.0f} N"
+            if most == str(int(CurriculumStage.PERTURB)) and "perturb_mean" in open_[0] else "")
+    return f" stage {most}{push}"
 
 
 def _mean_sps(rows: list[dict]) -> float | None:
@@ -396,9 +439,15 @@ def _cell(records: list[dict]) -> str:
     values = [r["distance_pct"] for r in records]
     if len(values) == 1:
         lo, hi = records[0]["distance_pct_ci95"]
-        return f"{values[0]:.1f} [{lo:.1f}, {hi:.1f}]{_blind(records)}"
+        return f"{values[0]:.1f} [{lo:.1f}, {hi:.1f}]{_marks(records)}"
     return (f"{np.mean(values):.1f} +- {np.std(values, ddof=1):.1f} ({len(values)} seeds)"
-            f"{_blind(records)}")
+            f"{_marks(records)}")
+
+
+def _marks(records: list[dict]) -> str:
+    """The cell's marks after its number, comma-separated: ' blind, stage 3 at 412 N'."""
+    marks = [m.strip() for m in (_blind(records), _unfinished(records)) if m]
+    return f" {', '.join(marks)}" if marks else ""
 
 
 def _camera(record: dict) -> str:
@@ -424,8 +473,11 @@ def render_report(records: list[dict]) -> str:
         "95% interval over the trials; several seeds: mean +- standard deviation over seeds)",
         "and, in parentheses, the paper's (500 trials, d10 unless the row says). A `-` has not",
         "been run yet. A cell marked `blind` was trained without the depth camera (the state",
-        "and the path command only), which the paper's policies had. How each number was made",
-        "(trials, seed, steps, wall-clock, cards, commit, command) is listed under the tables.",
+        "and the path command only), which the paper's policies had. A cell marked `stage s`",
+        "comes from a policy whose curriculum had not ended: most of its envs were still in",
+        "stage s when training stopped (`at p N`: the mean push level in stage 3, of its 1000),",
+        "where the paper's policies finished theirs. How each number was made (trials, seed,",
+        "steps, wall-clock, cards, commit, command) is listed under the tables.",
         "",
     ]
     titles = {"ablations": "Curriculum ablations (d10, no perturbation)",
@@ -553,6 +605,7 @@ def export_policy(layout: Layout, kind: str, seed: int, policies: pathlib.Path,
             "num_envs": main["num_envs"], "depth": main["depth"], "card": main["card"],
             "train_cards": main.get("train_cards", [training.UNRECORDED_CARD]),
             "trained_at_commit": main["commit"], "exported_at_commit": commit_id(),
+            "train_curriculum": main.get("train_curriculum"),
             "date": datetime.date.today().isoformat(), "source_run": str(run_dir),
             "eval_command": f"python eval.py {out}",
             "evaluations": [{k: r[k] for k in (

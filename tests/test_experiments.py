@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import pathlib
 
+import numpy as np
 import pytest
 
 from conftest import fake_checkpoint
@@ -67,6 +68,48 @@ def test_report_puts_ours_beside_the_papers() -> None:
     assert "61.2" not in pert and "61.2" not in text.split("## Stages 1-3 at other")[1].split("##")[0]
     assert text.count("| NVIDIA H100 / NVIDIA H100 | abc1234 |") == 4  # how each was made
     assert text.count("| full | 0 | depth | 4096 | d10 |") == 2
+
+
+def test_train_curriculum_summarises_the_checkpoints_levels() -> None:
+    """Per-env levels -> the fraction of envs per stage and the mean levels."""
+    levels = {"stage": np.array([3, 3, 3, 4], np.int32), "difficulty": np.full(4, 10),
+              "guide": np.zeros(4, np.float32),
+              "perturb": np.array([400.0, 420.0, 416.0, 1000.0], np.float32)}
+    got = experiments.train_curriculum(levels)
+    assert got == {"stages": {"3": 0.75, "done": 0.25}, "difficulty_mean": 10.0,
+                   "guide_mean": 0.0, "perturb_mean": 559.0}
+    assert experiments.train_curriculum(None) is None
+    assert experiments.train_curriculum({"difficulty": np.ones(2)}) is None
+
+
+def test_report_marks_cells_whose_curriculum_had_not_ended() -> None:
+    """A policy still in stage 3 (412 N) says so beside its number; one whose curriculum
+    ended, or a record from before the field, has no mark; several seeds count them."""
+    def rec(kind: str, seed: int, pct: float, stages: dict | None,
+            perturb_mean: float = 412.2) -> dict:
+        r = _record(kind, "full", seed, pct, "Eval with +-1000 N: curriculum 50->1000 N",
+                    perturb=1000.0)
+        if stages is not None:
+            r["train_curriculum"] = {"stages": stages, "difficulty_mean": 10.0,
+                                     "guide_mean": 0.0, "perturb_mean": perturb_mean}
+        return r
+
+    records = [rec("stairs", 0, 8.2, {"3": 1.0}), rec("flat", 0, 80.0, {"done": 1.0}),
+               rec("gaps", 0, 30.0, None), rec("hurdles", 0, 20.0, {"2": 0.6, "3": 0.4}),
+               rec("steps", 0, 20.0, {"3": 0.5, "done": 0.5}),
+               rec("steps", 1, 30.0, {"done": 1.0})]
+    pert = experiments.render_report(records).split("## Stage 3")[1].split("##")[0]
+    row = next(line for line in pert.splitlines() if "curriculum 50->1000" in line)
+    by_kind = dict(zip(terrain.TERRAINS, [c.strip() for c in row.strip("|").split("|")][1:]))
+    assert by_kind["stairs"] == "8.2 [7.2, 9.2] stage 3 at 412 N (45.6)"
+    assert by_kind["flat"] == "80.0 [79.0, 81.0] (87.1)"
+    assert by_kind["gaps"] == "30.0 [29.0, 31.0] (35.7)"
+    assert by_kind["hurdles"] == "20.0 [19.0, 21.0] stage 2 (28.6)"
+    assert by_kind["steps"] == "25.0 +- 7.1 (2 seeds) 1 of 2 unfinished (24.5)"
+    blind = rec("flat", 0, 12.0, {"3": 1.0}, perturb_mean=613.3)
+    blind["depth"] = False
+    assert "| 12.0 [11.0, 13.0] blind, stage 3 at 613 N (87.1) |" in (
+        experiments.render_report([blind]))
 
 
 def test_report_marks_cells_trained_blind_and_every_card() -> None:

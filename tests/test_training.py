@@ -575,8 +575,16 @@ def test_experiments_evaluate_and_report_a_finished_run(run: dict, tmp_path: pat
     assert rec["env_steps"] == TIMESTEPS and rec["trials"] == trials and rec["preset"] == "full"
     assert 0.0 <= rec["distance_pct"] <= 100.0 and rec["paper_distance_pct"] == 99.9
     assert layout.curve("flat", "full", 0, "blind").stat().st_size > 0
+    # where its curriculum stood: 6000 steps of 0.5 s episodes, every env still in stage 1
+    assert rec["train_curriculum"] == {"stages": {"1": 1.0}, "difficulty_mean": 1.0,
+                                       "guide_mean": 1.0, "perturb_mean": 50.0}
     # the same checkpoint is not evaluated again
     assert experiments.evaluate_row(layout, "flat", row, 0, "blind", trials, "again", said.append) == rec
+    # a record from before train_curriculum gets it from the checkpoint, not a new evaluation
+    path = layout.record("flat", row, 0, "blind")
+    path.write_text(json.dumps({k: v for k, v in rec.items() if k != "train_curriculum"}))
+    assert experiments.evaluate_row(layout, "flat", row, 0, "blind", trials, "x", said.append) == rec
+    assert json.loads(path.read_text()) == rec
     text = experiments.render_report(experiments.load_records(layout))
     assert f"{rec['distance_pct']:.1f} [" in text and "(99.9)" in text
     # export: a self-contained policy folder that eval.py reads, and the README table
@@ -586,6 +594,7 @@ def test_experiments_evaluate_and_report_a_finished_run(run: dict, tmp_path: pat
     policy = experiments.export_policy(layout, "flat", 0, policies, said.append)
     folder = policies / "flat"
     assert policy["env_steps"] == TIMESTEPS and policy["evaluations"][0]["trials"] == trials
+    assert policy["train_curriculum"] == rec["train_curriculum"]
     raw, _, meta = training.read_checkpoint(run["dir"])
     assert policy["params_digest"] == meta["params_digest"]
     assert training.find_checkpoint(folder)[1] == TIMESTEPS  # only the latest step copied
