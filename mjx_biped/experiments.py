@@ -379,8 +379,9 @@ def train_curriculum(levels: dict | None) -> dict | None:
 
 def _unfinished(records: list[dict]) -> str:
     """The mark after a cell's number where its policies' curricula had not ended: ' stage 3
-    at 412 N' (the stage most envs were in; the mean push level in stage 3), or ' k of n
-    unfinished' over several seeds ('' when all ended or the records do not say).
+    at 412 N' (the stage most envs were in; when that is stage 3, the mean push level over
+    all envs), or ' k of n unfinished' over several seeds ('' when all ended or the records
+    do not say).
 
     The paper's numbers are of finished curricula; one of ours that stopped short (a
     +-1000 N evaluation of a policy that trained under 412 N pushes, say) is marked where
@@ -475,9 +476,9 @@ def render_report(records: list[dict]) -> str:
         "been run yet. A cell marked `blind` was trained without the depth camera (the state",
         "and the path command only), which the paper's policies had. A cell marked `stage s`",
         "comes from a policy whose curriculum had not ended: most of its envs were still in",
-        "stage s when training stopped (`at p N`: the mean push level in stage 3, of its 1000),",
-        "where the paper's policies finished theirs. How each number was made (trials, seed,",
-        "steps, wall-clock, cards, commit, command) is listed under the tables.",
+        "stage s when training stopped (`at p N`, for stage 3: the mean push level over its",
+        "envs), where the paper's policies finished theirs. How each number was made (trials,",
+        "seed, steps, wall-clock, cards, commit, command) is listed under the tables.",
         "",
     ]
     titles = {"ablations": "Curriculum ablations (d10, no perturbation)",
