@@ -66,9 +66,9 @@ stage profile "${PROFILE_LIMIT:-360}" python benchmarks/profile_step.py --batch 
   --update-setting "$BF16 $CNN $BIG" --json "$OUT/profile_gpu.json"
 # 3. The depth camera's cost at 8192 envs (issue 5's aim: at most +25% of the env step):
 #    one banded image at 24, 32 and 40 samples, each without and with the crossing window
-#    (depth.march_segments=8), then the training wrapper without and with depth at the
-#    default march, then again at 32 samples with the window, the candidate that keeps
-#    every terrain above the default's worst within 1 cm on the CPU (its blind row repeats
+#    (depth.march_segments=8; on an H100 it cost 5.3 ms more per image, RESULTS.md
+#    2026-12-23), then the training wrapper without and with depth at the default march,
+#    then again at 32 samples without the window, the cheaper march (its blind row repeats
 #    the first's: the noise between two runs).
 stage depth "${DEPTH_LIMIT:-300}" bash -c 'python benchmarks/depth_march.py --terrain stairs \
   --samples 24 32 40 --segments 0 8 --band on --poses 1 --batch 8192 \
@@ -76,8 +76,7 @@ stage depth "${DEPTH_LIMIT:-300}" bash -c 'python benchmarks/depth_march.py --te
   python benchmarks/throughput.py --batch 8192 --steps 120 --repeats 3 --no-raw \
   --no-humanoid --json "$0/throughput_depth_gpu.json" ; \
   python benchmarks/throughput.py --batch 8192 --steps 120 --repeats 3 --no-raw \
-  --no-humanoid --json "$0/throughput_depth_window_gpu.json" depth.march_samples=32 \
-  depth.march_segments=8' "$OUT"
+  --no-humanoid --json "$0/throughput_depth32_gpu.json" depth.march_samples=32' "$OUT"
 # 4. The same training with bfloat16 networks (float32 parameters): its effect on throughput.
 stage bf16 "${BF16_LIMIT:-130}" python benchmarks/train_throughput.py \
   ppo.network_dtype=bfloat16 --batch 8192 --no-compare --json "$OUT/train_throughput_bf16.json"

@@ -230,6 +230,8 @@ class DepthConfig:
     # from the first straddling one up to the first wholly below it
     # (sensing.crossing_window). 0: off; else at least ceil((far - near) / 0.24 m), 8 here
     # (each segment at most two 0.12 m height blocks long), the count that pays most.
+    # Off by default: on an H100 it adds 5.3 ms to an 8192-env image, and 32 samples with
+    # it match 40 without it in accuracy and time (benchmarks/RESULTS.md, 2026-12-23).
     march_segments: int = 0
     # Images rendered on an off-tick step for the envs that respawned on it (the wrapper),
     # so that a new episode's first observations show its new tile. 0: none; a respawned env
