@@ -392,11 +392,22 @@ def _unfinished(records: list[dict]) -> str:
         return ""
     if len(records) > 1:
         return f" {len(open_)} of {len(records)} unfinished"
-    stages = {k: v for k, v in open_[0]["stages"].items() if k != "done"}
+    return f" {curriculum_state(open_[0])}"
+
+
+def curriculum_state(summary: dict | None) -> str:
+    """Where one run's curriculum stood (a `train_curriculum` summary) in a few words:
+    'done' when every env had finished it, else 'stage 3 at 412 N' (the stage most envs
+    were in; for stage 3, the mean push level over all envs), '-' when unknown."""
+    if not summary or "stages" not in summary:
+        return "-"
+    stages = {k: v for k, v in summary["stages"].items() if k != "done"}
+    if not stages or summary["stages"].get("done", 0.0) >= 1.0:
+        return "done"
     most = max(stages, key=stages.get)
-    push = (f" at {open_[0]['perturb_mean']:.0f} N"
-            if most == str(int(CurriculumStage.PERTURB)) and "perturb_mean" in open_[0] else "")
-    return f" stage {most}{push}"
+    push = (f" at {summary['perturb_mean']:.0f} N"
+            if most == str(int(CurriculumStage.PERTURB)) and "perturb_mean" in summary else "")
+    return f"stage {most}{push}"
 
 
 def _mean_sps(rows: list[dict]) -> float | None:
@@ -672,8 +683,9 @@ def policies_table(policies: pathlib.Path, base: pathlib.Path = pathlib.Path("."
     """The README's table of the committed policies, from their policy.json files (pictures
     linked relative to `base`, the README's folder)."""
     lines = ["| terrain | camera | d10 distance % (95% CI), trials | paper | success | "
-             "env steps | train wall-clock | cards (train / eval) | frames |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "curriculum at the end | env steps | train wall-clock | cards (train / eval) | "
+             "frames |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for path in sorted(policies.glob("*/policy.json")):
         p = json.loads(path.read_text())
         main = _main_record(p["evaluations"])
@@ -687,7 +699,7 @@ def policies_table(policies: pathlib.Path, base: pathlib.Path = pathlib.Path("."
             f"| {p['terrain']} | {_camera(p)} | "
             f"{main['distance_pct']:.1f} ({lo:.1f}-{hi:.1f}), "
             f"{main['trials']} | {main['paper_distance_pct']} | {main['success_rate']:.2f} | "
-            f"{p['env_steps']:,} | {p['train_wall_s'] / 60:.1f} min | {_cards(p)} | {pic} |")
+            f"{curriculum_state(p.get('train_curriculum'))} | {p['env_steps']:,} | {p['train_wall_s'] / 60:.1f} min | {_cards(p)} | {pic} |")
     return "\n".join(lines)
 
 

@@ -106,6 +106,10 @@ def test_report_marks_cells_whose_curriculum_had_not_ended() -> None:
     assert by_kind["gaps"] == "30.0 [29.0, 31.0] (35.7)"
     assert by_kind["hurdles"] == "20.0 [19.0, 21.0] stage 2 (28.6)"
     assert by_kind["steps"] == "25.0 +- 7.1 (2 seeds) 1 of 2 unfinished (24.5)"
+    # the README's policy table says the same of each policy, finished ones as 'done'
+    assert experiments.curriculum_state(records[0]["train_curriculum"]) == "stage 3 at 412 N"
+    assert experiments.curriculum_state({"stages": {"done": 1.0}}) == "done"
+    assert experiments.curriculum_state(None) == "-"
     blind = rec("flat", 0, 12.0, {"3": 1.0}, perturb_mean=613.3)
     blind["depth"] = False
     assert "| 12.0 [11.0, 13.0] blind, stage 3 at 613 N (87.1) |" in (
