@@ -178,6 +178,48 @@ def check_levels(levels: dict[str, np.ndarray], cfg: EnvConfig) -> list[str]:
     return problems
 
 
+def advances_per_stage(cfg: EnvConfig) -> dict[str, int]:
+    """How many advances each enabled stage takes from a fresh env's levels to its end:
+    {"1": 9, "2": 7, "3": 10} for the defaults (d1 -> d10; f 1 -> 0.0754 -> 0, the last
+    decay under the threshold ending the stage; 50 -> 1000 N in 10 steps). A stage that
+    does not advance by streaks (disabled, a continuous decay, a held guide) counts 0.
+
+    With a per-env curriculum each env climbs these itself, so the env steps a run needs to
+    finish it grow with the number of envs (curriculum_floor_steps)."""
+    c = cfg.curriculum
+    start = cfg.terrain.initial_difficulty if c.stage1 else c.max_difficulty
+    guide = c.stage2 and not c.continuous_decay > 0 and not c.hold_guide
+    return {"1": max(c.max_difficulty - start, 0) if c.stage1 else 0,
+            "2": len(_ladder(cfg)) if guide else 0,
+            "3": c.perturb_steps if c.stage3 else 0}
+
+
+def expected_episodes_per_advance(success_rate: float, successes: int) -> float:
+    """Expected episodes until `successes` consecutive successes, each episode a success
+    with probability `success_rate` independently: (1 - s^k) / ((1 - s) s^k), k at s = 1,
+    infinite at s = 0 (k = 3: 3 at s = 1, 14 at 0.5, 24.4 at 0.4, 111 at 0.2)."""
+    s, k = float(success_rate), int(successes)
+    if not 0.0 <= s <= 1.0 or k < 1:
+        raise ValueError(f"success_rate must be in [0, 1] and successes >= 1, got {s}, {k}")
+    if s == 1.0:
+        return float(k)
+    if s == 0.0:
+        return float("inf")
+    return (1.0 - s ** k) / ((1.0 - s) * s ** k)
+
+
+def curriculum_floor_steps(cfg: EnvConfig, num_envs: int, success_rate: float,
+                           episode_steps: float) -> float:
+    """Env steps (summed over envs) for every env of a per-env curriculum to reach its end,
+    if each episode lasts `episode_steps` control steps and succeeds with `success_rate`
+    at every level: a floor that scales with num_envs, since each env earns its own
+    streaks. (A success rate that varies by level needs the sum over levels instead.)"""
+    advances = sum(advances_per_stage(cfg).values())
+    per_env = advances * expected_episodes_per_advance(
+        success_rate, cfg.curriculum.successes_to_advance) * episode_steps
+    return per_env * num_envs
+
+
 def _first_stage(c: CurriculumConfig) -> CurriculumStage:
     if c.stage1:
         return CurriculumStage.TERRAIN

@@ -73,6 +73,35 @@ def test_scripted_success_climbs_all_stages_in_order():
     assert as_tuple(levels)[:4] == (10, 0.0, 1000.0, D)
 
 
+def test_advances_per_stage_match_the_rule_and_the_floor_scales_with_envs():
+    """The count of advances is the one the scripted climb above takes (9 + 7 + 10), and
+    the floor of env steps is advances x expected episodes per streak x length x envs."""
+    assert curriculum.advances_per_stage(CFG) == {"1": 9, "2": 7, "3": 10}
+    assert curriculum.advances_per_stage(presets.apply("stages-1-2", CFG)) == {
+        "1": 9, "2": 7, "3": 0}
+    assert curriculum.advances_per_stage(presets.apply("continuous-decay", CFG))["2"] == 0
+    assert curriculum.advances_per_stage(with_curriculum(CFG, perturb_steps=5))["3"] == 5
+    e = curriculum.expected_episodes_per_advance
+    assert e(1.0, 3) == 3.0 and e(0.5, 1) == pytest.approx(2.0)
+    assert e(0.5, 3) == pytest.approx(14.0) and e(0.4, 3) == pytest.approx(24.375)
+    assert e(0.0, 3) == float("inf")
+    with pytest.raises(ValueError, match="success_rate must be in"):
+        e(1.5, 3)
+    # a streak of 3 by simulation agrees with the closed form (s = 0.4)
+    rng = np.random.default_rng(0)
+    runs = []
+    for _ in range(4000):
+        n = streak = 0
+        while streak < 3:
+            n += 1
+            streak = streak + 1 if rng.random() < 0.4 else 0
+        runs.append(n)
+    assert np.mean(runs) == pytest.approx(24.375, rel=0.05)
+    floor = curriculum.curriculum_floor_steps(CFG, 256, 1.0, 600)
+    assert floor == 26 * 3 * 600 * 256
+    assert curriculum.curriculum_floor_steps(CFG, 1024, 1.0, 600) == 4 * floor
+
+
 RECOVER = with_curriculum(CFG, guide_recover_after=3)
 update_recover = jax.jit(lambda levels, success: curriculum.update(RECOVER, levels, success))
 # guide_recover_after=3 (off by default): failures in stage 2 count down; the third undoes a decay
