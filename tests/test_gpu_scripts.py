@@ -278,9 +278,10 @@ def test_speed_call(fake_bin: dict[str, str], tmp_path: pathlib.Path) -> None:
         "train", "profile", "depth", "depth", "depth", "bf16", "physics", "env"]
     train = train_throughput.build_parser().parse_args(calls[0][1:])
     assert train.batch == [8192, 4096] and not train.no_compare  # beside raw env and humanoid
-    # the depth stage: the wrapper at the default march, then at 32 samples in the window
+    # the depth stage: the wrapper at the default march, then at 32 samples (the crossing
+    # window, slower on an H100, is timed only in the image benchmark before them)
     assert [throughput.build_parser().parse_args(c[1:]).overrides for c in calls[3:5]] == [
-        [], ["depth.march_samples=32", "depth.march_segments=8"]]
+        [], ["depth.march_samples=32"]]
     assert depth_march.build_parser().parse_args(calls[2][1:]).segments == [0, 8]
     assert physics_settings.build_parser().parse_args(calls[6][1:]).setting == [
         "", "sim.solver_iterations=2", "sim.solver_iterations=1"]
