@@ -106,10 +106,12 @@ def main(argv: list[str] | None = None) -> int:
     for run in args.runs:
         row = {"kind": "run", **run_row(pathlib.Path(run))}
         rows.append(row)
+        trained = (f", mean training success {row['mean_train_success']:.2f}, mean episode "
+                   f"{row['mean_episode_steps']:.0f} steps"
+                   if row["mean_train_success"] is not None else ", no training report yet")
         print(f"{row['run']}: {row['terrain']}, {row['num_envs']} envs, "
-              f"{row['env_steps']:,} steps, {row['episodes_per_env']:.0f} episodes per env, "
-              f"mean training success {row['mean_train_success']:.2f}, "
-              f"mean episode {row['mean_episode_steps']:.0f} steps")
+              f"{row['env_steps']:,} steps, {row['episodes_per_env']:.0f} episodes per env"
+              f"{trained}")
     if args.json:
         write_rows(args.json, meta, rows)
     return 0

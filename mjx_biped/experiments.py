@@ -699,7 +699,8 @@ def policies_table(policies: pathlib.Path, base: pathlib.Path = pathlib.Path("."
             f"| {p['terrain']} | {_camera(p)} | "
             f"{main['distance_pct']:.1f} ({lo:.1f}-{hi:.1f}), "
             f"{main['trials']} | {main['paper_distance_pct']} | {main['success_rate']:.2f} | "
-            f"{curriculum_state(p.get('train_curriculum'))} | {p['env_steps']:,} | {p['train_wall_s'] / 60:.1f} min | {_cards(p)} | {pic} |")
+            f"{curriculum_state(p.get('train_curriculum'))} | {p['env_steps']:,} | "
+            f"{p['train_wall_s'] / 60:.1f} min | {_cards(p)} | {pic} |")
     return "\n".join(lines)
 
 
