@@ -229,6 +229,11 @@ def _write_json(path: pathlib.Path, data: dict) -> None:
 _PER_CALL = ("time_budget_s", "stop_at_pct", "ppo.num_timesteps", "devices")
 
 
+def per_call_overrides(overrides: list[str]) -> list[str]:
+    """The KEY=VALUE words among `overrides` that set a per-call setting (_PER_CALL)."""
+    return [w for w in overrides if w.split("=", 1)[0].strip() in _PER_CALL]
+
+
 def _setting(cfg: Any, key: str) -> Any:
     """The value of a dotted key (e.g. ppo.cnn.pool) in a config tree."""
     for part in key.split("."):
@@ -272,6 +277,7 @@ def train_run(layout: Layout, kind: str, preset: str, seed: int, camera: str,
               overrides: list[str], timesteps: int | None, num_envs: int | None,
               time_budget: float | None, say: Callable[[str], None]) -> pathlib.Path:
     """Train (or resume) one run, `camera` being its config's; returns its directory."""
+    from mjx_biped import config as config_lib
     from mjx_biped import training
 
     run_dir = layout.run(kind, preset, seed, camera)
@@ -284,6 +290,13 @@ def train_run(layout: Layout, kind: str, preset: str, seed: int, camera: str,
             "starting the run afresh")
     if run_dir.exists():
         cfg, checkpoint = training.prepare_run(run_dir, None, resume=True, timesteps=timesteps)
+        # The per-call settings this call names apply to the resumed run too (e.g.
+        # ppo.num_timesteps=1e8 extends it, as --timesteps does); the saved config is the
+        # run's for everything else (config_conflicts has refused any other difference).
+        per_call = per_call_overrides(overrides)
+        if per_call:
+            cfg = config_lib.with_overrides(cfg, per_call)
+            training.validate(cfg)
         if checkpoint["step"] >= cfg.ppo.num_timesteps:
             say(f"{run_dir}: complete at {checkpoint['step']:,} steps")
             return run_dir
@@ -810,6 +823,12 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(e))
     if not only_report and not args.no_train:
         from mjx_biped import training
+
+        named_steps = [w.split("=", 1)[1].strip() for w in overrides
+                       if w.split("=", 1)[0].strip() == "ppo.num_timesteps"]
+        if args.timesteps is not None and named_steps:
+            parser.error("--timesteps and ppo.num_timesteps=... both set the run's length; "
+                         "give one of them")
 
         try:  # every override and preset checked before anything trains
             for preset in presets_of(rows):

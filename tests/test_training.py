@@ -553,6 +553,34 @@ def test_bfloat16_networks_compute_in_bfloat16_on_float32_parameters() -> None:
         training.resolve_config("flat", ["ppo.network_dtype=fp8"], on_cpu=True)
 
 
+def test_experiments_extend_a_finished_run_by_its_per_call_settings(
+        run: dict, tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """ppo.num_timesteps=N on a resumed run extends it, as --timesteps does: the saved
+    config would otherwise drop it without a word and report the run complete."""
+    import shutil
+
+    from mjx_biped import experiments
+
+    layout = experiments.Layout(tmp_path / "results")
+    shutil.copytree(run["dir"], layout.run("flat", "full", 0, "blind"))
+    calls: list = []
+    monkeypatch.setattr(training, "train", lambda cfg, run_dir, resume, checkpoint, **kw:
+                        calls.append((cfg, resume, checkpoint["step"])))
+    experiments.train_run(layout, "flat", "full", 0, "blind",
+                          [f"ppo.num_timesteps={3 * TIMESTEPS}", "stop_at_pct=50"], None, None,
+                          None, lambda line: None)
+    (cfg, resume, step), = calls
+    assert resume and step == TIMESTEPS
+    assert cfg.ppo.num_timesteps == 3 * TIMESTEPS and cfg.stop_at_pct == 50.0
+    saved = training.load_config(run["dir"] / "config.json")
+    assert cfg.ppo.num_envs == saved.ppo.num_envs and cfg.env == saved.env  # the rest: saved
+    # both ways of naming the length at once: refused, nothing trained
+    with pytest.raises(SystemExit) as info:
+        experiments.main(["main", "--terrain", "flat", "--results", str(tmp_path / "results"),
+                          "--timesteps", "10", f"ppo.num_timesteps={3 * TIMESTEPS}"])
+    assert info.value.code == 2 and len(calls) == 1
+
+
 def test_experiments_evaluate_and_report_a_finished_run(run: dict, tmp_path: pathlib.Path
                                                         ) -> None:
     """The experiments command on a complete run: no retraining, a record, PAPER.md."""
