@@ -7,7 +7,8 @@
 #   TERRAIN=stairs BUDGET=480 TABLES=main MJX_BIPED_COMMIT=$(git rev-parse --short HEAD) \
 #     bash benchmarks/gpu_experiment.sh ppo.num_envs=2048
 #
-# Trailing KEY=VALUE words are TrainConfig overrides for new runs.
+# Trailing KEY=VALUE words are TrainConfig overrides for new runs; a resumed run keeps its
+# saved config but for the per-call ones (ppo.num_timesteps=N or --timesteps N extends it).
 # JAX_CACHE_IN=.snap/jaxcache.tgz carries XLA's compile cache in (benchmarks/jax_cache.sh).
 set -u
 : "${OUT:?set OUT to the output folder}"
