@@ -197,10 +197,17 @@ def presets_of(rows: list[Row]) -> list[str]:
     return list(dict.fromkeys(r.preset for r in rows))
 
 
+# What a measurement runs: the package, the models and the entry points. The experiments'
+# own outputs (results/, policies/) and the prose beside them are not, so a record written
+# by the last command of a chain does not make the next command's records "-dirty".
+CODE_PATHS = ("mjx_biped", "models", "pyproject.toml", "train.py", "eval.py")
+
+
 @functools.cache
 def commit_id() -> str:
     """The commit being measured: MJX_BIPED_COMMIT where set (the device copy of the tree has
-    no .git), else git's short hash, with "-dirty" when the tree has uncommitted changes.
+    no .git), else git's short hash, with "-dirty" when CODE_PATHS differ from it
+    (uncommitted edits or untracked files there).
 
     Read once per process (main reads it first): the code a long evaluation runs is the
     code it imported at its start, not what the tree holds when a record is written hours
@@ -208,10 +215,15 @@ def commit_id() -> str:
     if os.environ.get("MJX_BIPED_COMMIT"):
         return os.environ["MJX_BIPED_COMMIT"]
     try:
-        return subprocess.check_output(["git", "describe", "--always", "--dirty", "--abbrev=7"],
-                                       text=True, stderr=subprocess.DEVNULL).strip()
+        def git(*args: str) -> str:
+            return subprocess.check_output(["git", *args], text=True,
+                                           stderr=subprocess.DEVNULL).strip()
+
+        head = git("rev-parse", "--short=7", "HEAD")
+        changed = git("status", "--porcelain", "--", *CODE_PATHS)
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
+    return head + ("-dirty" if changed else "")
 
 
 def _write_json(path: pathlib.Path, data: dict) -> None:

@@ -330,3 +330,42 @@ def test_the_commit_is_read_once_per_process(monkeypatch: pytest.MonkeyPatch) ->
         assert experiments.commit_id() == "abc1234"
     finally:
         experiments.commit_id.cache_clear()
+
+
+def test_the_commit_is_dirty_only_where_the_code_differs(tmp_path: pathlib.Path,
+                                                         monkeypatch: pytest.MonkeyPatch) -> None:
+    """A record written by one evaluation (results/) does not make the next one's commit
+    "-dirty"; an edit to the package does, and so does an untracked module in it."""
+    import subprocess
+
+    def git(*args: str) -> str:
+        return subprocess.check_output(["git", "-c", "user.name=t", "-c", "user.email=t@t",
+                                        *args], cwd=tmp_path, text=True).strip()
+
+    (tmp_path / "mjx_biped").mkdir()
+    (tmp_path / "mjx_biped" / "env.py").write_text("x = 1\n")
+    (tmp_path / "results").mkdir()
+    (tmp_path / "results" / "PAPER.md").write_text("old\n")
+    git("init", "-q")
+    git("add", "-A")
+    git("commit", "-qm", "c")
+    head = git("rev-parse", "--short=7", "HEAD")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("MJX_BIPED_COMMIT", raising=False)
+
+    def commit() -> str:
+        experiments.commit_id.cache_clear()
+        try:
+            return experiments.commit_id()
+        finally:
+            experiments.commit_id.cache_clear()
+
+    assert commit() == head
+    (tmp_path / "results" / "PAPER.md").write_text("new\n")
+    (tmp_path / "results" / "record.json").write_text("{}\n")
+    assert commit() == head
+    (tmp_path / "mjx_biped" / "new.py").write_text("")
+    assert commit() == head + "-dirty"
+    (tmp_path / "mjx_biped" / "new.py").unlink()
+    (tmp_path / "mjx_biped" / "env.py").write_text("x = 2\n")
+    assert commit() == head + "-dirty"
