@@ -220,7 +220,8 @@ def commit_id() -> str:
                                            stderr=subprocess.DEVNULL).strip()
 
         head = git("rev-parse", "--short=7", "HEAD")
-        changed = git("status", "--porcelain", "--", *CODE_PATHS)
+        # ":(top)": from the repository's root, whichever folder the command runs in
+        changed = git("status", "--porcelain", "--", *(f":(top){c}" for c in CODE_PATHS))
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
     return head + ("-dirty" if changed else "")
@@ -836,9 +837,8 @@ def main(argv: list[str] | None = None) -> int:
     if not only_report and not args.no_train:
         from mjx_biped import training
 
-        named_steps = [w.split("=", 1)[1].strip() for w in overrides
-                       if w.split("=", 1)[0].strip() == "ppo.num_timesteps"]
-        if args.timesteps is not None and named_steps:
+        if args.timesteps is not None and any(w.split("=", 1)[0].strip() == "ppo.num_timesteps"
+                                              for w in overrides):
             parser.error("--timesteps and ppo.num_timesteps=... both set the run's length; "
                          "give one of them")
 
