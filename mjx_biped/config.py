@@ -125,6 +125,12 @@ class PerturbConfig:
 
     rate_hz: float = 2.5  # mean impulses per second (Bernoulli per control step)
     duration_steps: int = 1  # control steps an impulse lasts
+    # The torque components' range as a share of p: U(-s p, s p) N m. 1 is the paper's words
+    # ("each of the 6 DOF from U(-p, p)"), which on this 42 kg robot make the torques the
+    # push's bulk: at p = 1000, 1000 N m for 8.3 ms would spin the free robot at 7-22 rad/s
+    # about each axis where 1000 N moves it 0.2-0.3 m/s (benchmarks/push_impulse.py). 0 = forces
+    # only. Not in the paper, which gives no duration and no separate torque scale.
+    torque_scale: float = 1.0
     initial_magnitude: float = 50.0  # p at the start (N on forces, N m on torques)
 
 

@@ -43,6 +43,9 @@ def check_guide(guide: GuideConfig, perturb: PerturbConfig, control_hz: float) -
     if perturb.duration_steps < 1:
         problems.append(f"perturb.duration_steps must be >= 1 control step, got "
                         f"{perturb.duration_steps}")
+    if not (math.isfinite(perturb.torque_scale) and perturb.torque_scale >= 0):
+        problems.append(f"perturb.torque_scale must be >= 0 (a share of p on the torques; "
+                        f"1 = the paper's, 0 = forces only), got {perturb.torque_scale}")
     if problems:
         raise ValueError("; ".join(problems))
 
@@ -121,11 +124,13 @@ def perturb_step(cfg: PerturbConfig, state: PerturbState, magnitude: jax.Array,
     """Advance the impulse process one control step.
 
     A new impulse starts with probability rate/control_hz per step (random intervals, about
-    `rate_hz` a second), each of the 6 DOF drawn from U(-p, p), and lasts `duration_steps`.
+    `rate_hz` a second), each of the 6 DOF drawn from U(-p, p) (the torques from
+    U(-s p, s p), s = `torque_scale`), and lasts `duration_steps`.
     """
     k_start, k_draw = jax.random.split(rng)
     start = (state.steps_left <= 0) & (jax.random.uniform(k_start) < cfg.rate_hz / control_hz)
-    draw = jax.random.uniform(k_draw, (6,), minval=-1.0, maxval=1.0) * magnitude
+    scale = jnp.array([1.0, 1.0, 1.0] + [cfg.torque_scale] * 3, jnp.float32)
+    draw = jax.random.uniform(k_draw, (6,), minval=-1.0, maxval=1.0) * magnitude * scale
     active = state.steps_left > 0
     wrench = jnp.where(start, draw, jnp.where(active, state.wrench, 0.0))
     left = jnp.where(start, cfg.duration_steps, jnp.maximum(state.steps_left - 1, 0))

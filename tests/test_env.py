@@ -128,6 +128,7 @@ BAD_ENV_SETTINGS = [
     ("guide.base_zero_at=1", "guide.base_zero_at must be a guide level in"),
     ("perturb.rate_hz=500", "perturb.rate_hz must be in 0..sim.control_hz (120)"),
     ("perturb.duration_steps=0", "perturb.duration_steps must be >= 1"),
+    ("perturb.torque_scale=-1", "perturb.torque_scale must be >= 0"),
     ("rewards.goal_c=-2", "rewards.goal_c must be >= 0"),
     ("rewards.act_w=0.1", "rewards.act_w must be <= 0"),
     ("rewards.pos_w=nan", "rewards.pos_w must be finite"),

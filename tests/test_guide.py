@@ -255,8 +255,8 @@ def test_joint_torques_pd() -> None:
         guide.joint_torques(GuideConfig(on_joints=False), jnp.float32(1.0), q, qd, target), 0.0)
 
 
-def _perturb_process(magnitude: float, n: int, seed: int = 0):
-    cfg = PerturbConfig()
+def _perturb_process(magnitude: float, n: int, seed: int = 0, torque_scale: float = 1.0):
+    cfg = PerturbConfig(torque_scale=torque_scale)
 
     @jax.jit
     def run(key):
@@ -289,6 +289,18 @@ def test_perturbations_arrive_at_2_5_hz_within_p() -> None:
     # One control step each (duration_steps = 1).
     assert PerturbConfig().duration_steps == 1
     assert np.all(left <= 1)
+
+
+def test_torque_scale_shrinks_only_the_torques() -> None:
+    """The same draws with the torques at half and at none: the forces are unchanged."""
+    full, _ = _perturb_process(1000.0, 20 * HZ, seed=5)
+    half, _ = _perturb_process(1000.0, 20 * HZ, seed=5, torque_scale=0.5)
+    none, _ = _perturb_process(1000.0, 20 * HZ, seed=5, torque_scale=0.0)
+    assert np.any(full[:, 3:] != 0)
+    np.testing.assert_array_equal(half[:, :3], full[:, :3])
+    np.testing.assert_array_equal(none[:, :3], full[:, :3])
+    np.testing.assert_allclose(half[:, 3:], 0.5 * full[:, 3:], rtol=1e-6)
+    np.testing.assert_array_equal(none[:, 3:], 0.0)
 
 
 def test_no_perturbation_at_p_zero() -> None:
