@@ -56,7 +56,8 @@ class CheckpointError(ValueError):
 
 @dataclasses.dataclass(frozen=True)
 class Policy:
-    """A deterministic policy `apply(params, obs, key) -> actions` and its parameters.
+    """A policy `apply(params, obs, key) -> actions` and its parameters (deterministic unless
+    made with `deterministic=False`: then `key` draws the actions).
 
     The parameters travel into the jitted rollout as data, so evaluating new parameters of
     the same network (training's periodic evaluation) reuses one compiled rollout.
@@ -90,36 +91,42 @@ def as_policy(policy_fn: Policy | Callable) -> Policy:
     return Policy(apply=apply)
 
 
-def brax_policy(make_policy: Callable, params: Any) -> Policy:
-    """The deterministic policy of Brax PPO's `make_policy` at `params`.
+def brax_policy(make_policy: Callable, params: Any, deterministic: bool = True) -> Policy:
+    """The policy of Brax PPO's `make_policy` at `params`: its mode (the paper's evaluation)
+    or, with `deterministic=False`, actions drawn from its distribution as in training.
 
     The parameters are copied to host arrays of JAX's canonical dtypes: the rollout then
     sees one signature whatever state Brax's buffers are in (and Brax may donate them).
     """
     host = jax.tree_util.tree_map(lambda x: np.asarray(jnp.asarray(x)), params)
-    return Policy(apply=_deterministic_apply(make_policy), params=host)
+    return Policy(apply=_brax_apply(make_policy, deterministic), params=host)
 
 
-def _deterministic_apply(make_policy: Callable) -> Callable:
-    hit = _APPLY_CACHE.get(id(make_policy))
+# One apply per (make_policy, deterministic), so each rollout compiles once per network.
+_BRAX_APPLY_CACHE: dict[tuple[int, bool], tuple[Callable, Callable]] = {}
+
+
+def _brax_apply(make_policy: Callable, deterministic: bool) -> Callable:
+    hit = _BRAX_APPLY_CACHE.get((id(make_policy), deterministic))
     if hit is not None and hit[0] is make_policy:
         return hit[1]
 
     def apply(params: Any, obs: dict, key: jax.Array) -> jax.Array:
-        return make_policy(params, deterministic=True)(obs, key)[0]
+        return make_policy(params, deterministic=deterministic)(obs, key)[0]
 
-    _APPLY_CACHE[id(make_policy)] = (make_policy, apply)
+    _BRAX_APPLY_CACHE[(id(make_policy), deterministic)] = (make_policy, apply)
     return apply
 
 
-def load_policy(path: str) -> tuple[Policy, TrainConfig]:
-    """The deterministic policy and training config of a run directory or checkpoint.
+def load_policy(path: str, deterministic: bool = True) -> tuple[Policy, TrainConfig]:
+    """The policy (deterministic unless asked) and training config of a run directory or
+    checkpoint.
 
     A run directory gives its latest finished checkpoint. Raises CheckpointError.
     """
     from mjx_biped import training  # training imports this module
 
-    return training.load_checkpoint_policy(path)
+    return training.load_checkpoint_policy(path, deterministic=deterministic)
 
 
 # --------------------------------------------------------------------------------------
@@ -677,6 +684,10 @@ def build_parser(prog: str = "eval.py") -> Any:
                         help="seconds per trial (default: the run's eval_time_limit, where "
                              "0 = twice the longest path's walk at the goal speed, plus 5 s)")
     parser.add_argument("--seed", type=int, default=0, help="random seed of the trials")
+    parser.add_argument("--sample-actions", action="store_true",
+                        help="draw each action from the policy's distribution, as training "
+                             "does (default: its mode, the paper's evaluation); shows how "
+                             "much the exploration noise costs the walk")
     parser.add_argument("--json", metavar="OUT.json", default=None,
                         help="also write the result (and per-trial values) as JSON")
     parser.add_argument("--video", metavar="OUT.mp4", default=None,
@@ -704,7 +715,7 @@ def main(argv: list[str] | None = None, prog: str = "eval.py") -> int:
         if out is not None and not pathlib.Path(out).absolute().parent.is_dir():
             parser.error(f"{flag}: folder {pathlib.Path(out).absolute().parent} does not exist")
     try:
-        policy, cfg = load_policy(args.path)
+        policy, cfg = load_policy(args.path, deterministic=not args.sample_actions)
         from mjx_biped import training
 
         _, step = training.find_checkpoint(args.path)
@@ -729,8 +740,9 @@ def main(argv: list[str] | None = None, prog: str = "eval.py") -> int:
     print(f"evaluating {args.path} (step {step:,}) on {cfg.env.terrain.kind}: {args.trials} "
           f"trials over {cfg.eval_variants} terrain samples, time limit "
           f"{env.cfg.termination.time_limit:.0f} s"
-          + (f", with {' '.join(args.overrides)}" if args.overrides else ""), file=sys.stderr,
-          flush=True)
+          + (f", with {' '.join(args.overrides)}" if args.overrides else "")
+          + (", actions sampled from the policy" if args.sample_actions else ""),
+          file=sys.stderr, flush=True)
     result = evaluate(policy, env, trials=args.trials, difficulty=args.difficulty,
                       perturb=args.perturb, seed=args.seed, guide=args.guide)
     print(format_summary(result), flush=True)
@@ -738,7 +750,9 @@ def main(argv: list[str] | None = None, prog: str = "eval.py") -> int:
         out = pathlib.Path(args.json)
         tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
         tmp.write_text(json.dumps({"checkpoint": str(args.path), "step": step,
-                                   "overrides": list(args.overrides), **public(result)},
+                                   "overrides": list(args.overrides),
+                                   "sample_actions": bool(args.sample_actions),
+                                   **public(result)},
                                   indent=2) + "\n")
         os.replace(tmp, out)
         print(f"json: {out}")

@@ -561,8 +561,10 @@ def params_from_checkpoint(raw: dict, cfg: TrainConfig, meta: dict) -> tuple:
     return jax.tree_util.tree_map(jnp.asarray, params)
 
 
-def load_checkpoint_policy(path: str | pathlib.Path) -> tuple[evaluation.Policy, TrainConfig]:
-    """The deterministic policy and the TrainConfig stored with a checkpoint."""
+def load_checkpoint_policy(path: str | pathlib.Path, deterministic: bool = True
+                           ) -> tuple[evaluation.Policy, TrainConfig]:
+    """The policy (its mode; with `deterministic=False` its sampled actions, as training
+    acts) and the TrainConfig stored with a checkpoint."""
     raw, _, meta = read_checkpoint(path)
     try:
         cfg = config_lib.from_dict(TrainConfig, meta["config"])
@@ -571,7 +573,7 @@ def load_checkpoint_policy(path: str | pathlib.Path) -> tuple[evaluation.Policy,
     params = params_from_checkpoint(raw, cfg, meta)
     size = tuple((k, tuple(v)) for k, v in meta["observation_size"].items())
     return evaluation.brax_policy(_inference_fn(cfg, size, int(meta["action_size"])),
-                                  params), cfg
+                                  params, deterministic=deterministic), cfg
 
 
 @functools.lru_cache(maxsize=8)

@@ -219,6 +219,7 @@ def test_eval_cli_on_the_checkpoint(run: dict, cache: pathlib.Path,
     result = json.loads(out_json.read_text())
     assert result["step"] == TIMESTEPS and result["trials"] == 2
     assert result["difficulty"] == 10 and result["layout"] == "eval" and result["perturb"] == 0
+    assert result["sample_actions"] is False  # the policy's mode, the paper's evaluation
     # --variants 1: both trials on one sample (the run's eval_variants is 4); --time-limit 4.
     assert result["terrain_samples"] == 1 and result["time_limit_s"] == 4.0
     assert 0.0 <= result["distance_pct"] <= 100.0
@@ -243,6 +244,26 @@ def test_load_policy_of_a_step_directory(run: dict) -> None:
     assert action.shape == (3, 12)
     assert np.all(np.abs(np.asarray(action)) <= 1.0)
     assert np.allclose(action, policy(obs, jax.random.PRNGKey(1)))  # deterministic
+
+
+def test_sampled_actions_of_a_checkpoint(run: dict, tmp_path: pathlib.Path,
+                                         capsys: pytest.CaptureFixture) -> None:
+    """deterministic=False draws actions as training does; eval.py --sample-actions uses it."""
+    policy, cfg = training.load_checkpoint_policy(run["dir"], deterministic=False)
+    obs = {"state": jnp.zeros((3, 51 + cfg.env.path_obs.size))}
+    a0, a1 = (np.asarray(policy(obs, jax.random.PRNGKey(k))) for k in (0, 1))
+    assert a0.shape == (3, 12) and np.all(np.abs(a0) <= 1.0)
+    assert np.allclose(a0, policy(obs, jax.random.PRNGKey(0)))  # the key decides the draw
+    assert not np.allclose(a0, a1)
+    assert not np.allclose(a0[0], a0[1])  # each env of a batch draws its own noise
+
+    out = tmp_path / "sampled.json"
+    assert evaluation.main([str(run["dir"]), "--trials", "2", "--variants", "1",
+                            "--time-limit", "1", "--sample-actions", "--json", str(out)]) == 0
+    assert "actions sampled from the policy" in capsys.readouterr().err
+    result = json.loads(out.read_text())
+    assert result["sample_actions"] is True and result["trials"] == 2
+    assert 0.0 <= result["distance_pct"] <= 100.0
 
 
 # ---- units ------------------------------------------------------------------------------
