@@ -536,10 +536,11 @@ as a percentage of the path's length (the env's distance_frac at the end of each
 with a 95% confidence interval, the success rate (reached the end of the path) and a
 histogram of the per-trial percentages in 10% bins. The interval comes from the spread
 between the terrain samples' means (Student's t): the trials of one sample share its terrain
-and differ only by their random start (env spawn_lateral, spawn_yaw) and pushes, so they are
-not independent, and the line says how many distinct walks the trials were. Trials run in
+and differ only by their random start (env spawn_lateral, spawn_yaw), pushes and drawn
+actions, so they are not independent, and the line says how many distinct walks the trials were. Trials run in
 parallel on the evaluation layout (seven artifacts, `eval_variants` random samples of the
-terrain), deterministic policy, no guide forces; --perturb adds random pushes of magnitude p.
+terrain), deterministic policy (--sample-actions: actions drawn as in training), no guide
+forces; --perturb adds random pushes of magnitude p.
 
 env.KEY=VALUE overrides change the evaluation world against the run's own config.json, e.g.
 `env.termination.leg_in_terrain=false` to judge a policy without the leg check, or
