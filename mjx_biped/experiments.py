@@ -1,6 +1,7 @@
 """The paper's tables as commands: train the runs a table needs, evaluate them, write PAPER.md.
 
     python -m mjx_biped.experiments ablations --terrain stairs --time-budget 900
+    python -m mjx_biped.experiments ablations --terrain stairs --presets no-link no-stage-1
     python -m mjx_biped.experiments perturbations difficulty main
     python -m mjx_biped.experiments report            # only rewrite results/PAPER.md
     python -m mjx_biped.experiments export --terrain stairs   # results -> policies/stairs
@@ -190,6 +191,19 @@ def rows_of(tables: list[str]) -> list[Row]:
             raise ExperimentError(f"unknown table {name!r}; valid: {', '.join(TABLE_NAMES)}")
         out += [r for r in TABLES[name] if r not in out]
     return out
+
+
+def rows_with_presets(rows: list[Row], presets: list[str] | None) -> list[Row]:
+    """The rows trained with one of `presets` (None: all of them); every name must be a
+    preset of some row of the tables asked for."""
+    if presets is None:
+        return rows
+    known = presets_of(rows)
+    unknown = [p for p in presets if p not in known]
+    if unknown:
+        raise ExperimentError(f"preset {unknown[0]!r} trains no row of these tables; valid: "
+                              f"{', '.join(known)}")
+    return [r for r in rows if r.preset in presets]
 
 
 def presets_of(rows: list[Row]) -> list[str]:
@@ -763,6 +777,10 @@ def build_parser() -> Any:
     parser.add_argument("--terrain", nargs="+", choices=terrain.TERRAINS,
                         default=list(terrain.TERRAINS), help="terrains (default: all five)")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0], help="seeds (default 0)")
+    parser.add_argument("--presets", nargs="+", default=None, metavar="PRESET",
+                        help="only the tables' rows trained with these presets (default: "
+                             "every row), so that one call can take a few cells of a table "
+                             "and another call, say a second process on the same GPU, the rest")
     parser.add_argument("--trials", type=evaluation.arg_positive_int, default=PAPER_TRIALS,
                         help=f"evaluation trials per cell (default {PAPER_TRIALS})")
     parser.add_argument("--timesteps", type=evaluation.arg_positive_int, default=None,
@@ -831,7 +849,8 @@ def main(argv: list[str] | None = None) -> int:
     only_report = tables == ["report"]
     trained: dict[tuple[str, str, int], str] = {}  # (kind, preset, seed) -> its run's camera
     try:
-        rows = [] if only_report else rows_of([t for t in tables if t != "report"])
+        rows = [] if only_report else rows_with_presets(
+            rows_of([t for t in tables if t != "report"]), args.presets)
     except ExperimentError as e:
         parser.error(str(e))
     if not only_report and not args.no_train:

@@ -179,6 +179,23 @@ def test_no_train_evaluates_every_camera_present(tmp_path: pathlib.Path, monkeyp
     assert experiments.main(base + ["env.depth.enabled=false"]) == 0 and calls == ["blind"]
 
 
+def test_presets_pick_the_rows_a_call_trains(tmp_path: pathlib.Path, monkeypatch) -> None:
+    # Two processes can share a table: each trains and evaluates only its presets' rows.
+    trained, evaluated = [], []
+    monkeypatch.setattr(experiments, "train_run",
+                        lambda layout, kind, preset, *a: trained.append(preset))
+    monkeypatch.setattr(experiments, "evaluate_row",
+                        lambda layout, kind, row, *a: evaluated.append(row.label))
+    argv = ["ablations", "perturbations", "--terrain", "flat", "--results", str(tmp_path / "r"),
+            "--presets", "stages-1-2", "no-link"]
+    assert experiments.main(argv) == 0
+    assert trained == ["stages-1-2", "no-link"]
+    assert evaluated == ["Stage 1 and 2", "Eval with +-1000 N: trained small 50 N",
+                         "No link to target"]
+    rows = experiments.rows_of(["ablations"])
+    assert experiments.rows_with_presets(rows, None) == rows
+
+
 def test_a_blind_run_under_a_depth_name_is_refused(tmp_path: pathlib.Path, capsys) -> None:
     # A results folder from before the camera was in the name keeps its blind runs under
     # the depth name: resuming one as a depth run would be wrong, so say how to rename it.
@@ -206,7 +223,9 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path: pathlib.Path, capsys) ->
                         (["main", "ppo.nope=1"], ["unknown config key"]),
                         (["main", "--terrain", "flat", "ppo.nope=2"], ["unknown config key"]),
                         (["main", "--time-budget", "-1"], ["--time-budget", "> 0"]),
-                        (["main", "export"], ["export stands alone", "--no-train"])):
+                        (["main", "export"], ["export stands alone", "--no-train"]),
+                        (["main", "--presets", "no-link"], ["trains no row", "full"]),
+                        (["ablations", "--presets", "nope"], ["'nope'", "no-curriculum"])):
         with pytest.raises(SystemExit) as info:
             experiments.main([*argv, "--results", str(tmp_path / "r")])
         assert info.value.code == 2
