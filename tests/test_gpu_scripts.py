@@ -158,6 +158,44 @@ def test_experiment_call(fake_bin: dict[str, str], tmp_path: pathlib.Path) -> No
     assert not any("000000000500" in n for n in names)
 
 
+def test_a_snapshot_packs_the_latest_finished_checkpoint_and_deletes_nothing(
+        tmp_path: pathlib.Path) -> None:
+    ck = tmp_path / "results/runs/steps/full-s0/checkpoints"
+    for step in ("000000001000", "000000002000", "000000003000.orbax-checkpoint-tmp-7"):
+        (ck / step).mkdir(parents=True)
+        (ck / step / "x").write_text("x")
+    (tmp_path / "results/experiment-steps.log").write_text("log\n")
+    out = tmp_path / "out.tgz"
+    subprocess.run(["bash", str(REPO / "benchmarks/pack_results.sh"), "--snapshot", "results",
+                    str(out)], cwd=tmp_path, check=True, timeout=60)
+    names = _members(out)
+    steps = {n.split("/checkpoints/")[1].split("/")[0] for n in names if "/checkpoints/" in n}
+    assert steps == {"000000002000"} and "results/experiment-steps.log" in names
+    assert len(list(ck.iterdir())) == 3  # nothing deleted: the training is still running
+    assert not list(tmp_path.glob("out.tgz.*"))  # no partial archive left beside it
+
+
+def test_an_experiment_call_killed_at_its_limit_returns_its_last_checkpoint(
+        fake_bin: dict[str, str], tmp_path: pathlib.Path) -> None:
+    # The device tool kills a call at its limit (which the machine's start-up can bring
+    # before BUDGET): the snapshots taken meanwhile are what comes back.
+    slow = tmp_path / "slowbin"
+    slow.mkdir()
+    (slow / "python").write_text(
+        "#!/usr/bin/env bash\nmkdir -p results/runs/steps/full-s0/checkpoints/000000001000\n"
+        "echo 'report at 1000'\nexec sleep 10\n")
+    (slow / "python").chmod(0o755)
+    shutil.copytree(REPO / "benchmarks", tmp_path / "benchmarks")
+    env = {**fake_bin, "PATH": f"{slow}:{fake_bin['PATH']}", "TERRAIN": "steps",
+           "BUDGET": "400", "SNAP_EVERY": "1"}
+    proc = subprocess.run(["timeout", "5", "bash", "benchmarks/gpu_experiment.sh"],
+                          cwd=tmp_path, env=env, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 124  # killed, as the device tool would
+    names = _members(pathlib.Path(fake_bin["OUT"]) / "results.tgz")
+    assert "results/runs/steps/full-s0/checkpoints/000000001000" in names
+    assert "results/experiment-steps.log" in names
+
+
 def test_experiment_pair_call(fake_bin: dict[str, str], tmp_path: pathlib.Path) -> None:
     # Two cells at once, each with its own results folder, overrides and packed archive.
     a = "ppo.num_envs=1024 env.depth.enabled=false"
