@@ -561,15 +561,24 @@ def params_from_checkpoint(raw: dict, cfg: TrainConfig, meta: dict) -> tuple:
     return jax.tree_util.tree_map(jnp.asarray, params)
 
 
-def load_checkpoint_policy(path: str | pathlib.Path, deterministic: bool = True
+def load_checkpoint_policy(path: str | pathlib.Path, deterministic: bool = True,
+                           action_std_scale: float | None = None
                            ) -> tuple[evaluation.Policy, TrainConfig]:
     """The policy (its mode; with `deterministic=False` its sampled actions, as training
-    acts) and the TrainConfig stored with a checkpoint."""
+    acts) and the TrainConfig stored with a checkpoint.
+
+    `action_std_scale` replaces the config's ppo.action_std_scale (the std's multiplier):
+    the actions a fork started from this checkpoint with that setting would draw
+    (benchmarks/noise_scale.py). The returned config carries it.
+    """
     raw, _, meta = read_checkpoint(path)
     try:
         cfg = config_lib.from_dict(TrainConfig, meta["config"])
     except (ValueError, TypeError, KeyError) as e:
         raise CheckpointError(f"checkpoint config is unreadable: {e}") from None
+    if action_std_scale is not None:
+        cfg = dataclasses.replace(cfg, ppo=dataclasses.replace(
+            cfg.ppo, action_std_scale=networks.check_action_std_scale(action_std_scale)))
     params = params_from_checkpoint(raw, cfg, meta)
     size = tuple((k, tuple(v)) for k, v in meta["observation_size"].items())
     return evaluation.brax_policy(_inference_fn(cfg, size, int(meta["action_size"])),

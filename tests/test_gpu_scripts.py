@@ -17,6 +17,7 @@ import pytest
 REPO = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "benchmarks"))
 import depth_march  # noqa: E402
+import noise_scale  # noqa: E402
 import physics_settings  # noqa: E402
 import profile_step  # noqa: E402
 import throughput  # noqa: E402
@@ -348,3 +349,13 @@ def test_speed_call_env_batches(fake_bin: dict[str, str], tmp_path: pathlib.Path
                  STAGES="env", ENV_BATCHES="1024")
     assert [_check_speed_call(c) for c in calls] == ["env"]
     assert throughput.build_parser().parse_args(calls[0][1:]).batch == [1024]
+
+
+def test_noise_scale_refuses_bad_input_in_one_line(tmp_path: pathlib.Path, capsys) -> None:
+    for argv, words in (([str(tmp_path / "nope")], ["no such run directory"]),
+                        ([str(tmp_path), "--guide", "2"], ["--guide must be in 0..1"]),
+                        ([str(tmp_path), "--difficulty", "13"], ["difficulty", "1..12"])):
+        with pytest.raises(SystemExit) as info:
+            noise_scale.main(argv)
+        err = capsys.readouterr().err.strip().splitlines()
+        assert info.value.code == 2 and len(err) == 1 and all(w in err[0] for w in words), err

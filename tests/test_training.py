@@ -256,6 +256,15 @@ def test_sampled_actions_of_a_checkpoint(run: dict, tmp_path: pathlib.Path,
     assert np.allclose(a0, policy(obs, jax.random.PRNGKey(0)))  # the key decides the draw
     assert not np.allclose(a0, a1)
     assert not np.allclose(a0[0], a0[1])  # each env of a batch draws its own noise
+    # A tiny std multiplier draws (almost) the mode; the config returned carries it.
+    mode, _ = training.load_checkpoint_policy(run["dir"])
+    near, near_cfg = training.load_checkpoint_policy(run["dir"], deterministic=False,
+                                                     action_std_scale=1e-4)
+    key = jax.random.PRNGKey(0)
+    assert near_cfg.ppo.action_std_scale == 1e-4 and cfg.ppo.action_std_scale == 1.0
+    assert np.allclose(near(obs, key), mode(obs, key), atol=1e-3)
+    with pytest.raises(ValueError, match="action_std_scale must be a finite number > 0"):
+        training.load_checkpoint_policy(run["dir"], action_std_scale=0.0)
 
     out = tmp_path / "sampled.json"
     assert evaluation.main([str(run["dir"]), "--trials", "2", "--variants", "1",
