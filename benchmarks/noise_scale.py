@@ -29,7 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="std multipliers to draw with (default 1 0.5)")
     parser.add_argument("--no-mode", action="store_true", help="skip the mode's row")
     parser.add_argument("--guide", type=float, default=0.0, help="guide level f (default 0)")
-    parser.add_argument("--difficulty", type=int, default=10)
+    parser.add_argument("--difficulty", type=evaluation.arg_difficulty, default=10)
     parser.add_argument("--trials", type=evaluation.arg_positive_int, default=64)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None, metavar="OUT.json")
@@ -41,7 +41,6 @@ def main(argv: list[str] | None = None) -> int:
 
     args = build_parser().parse_args(argv)
     try:
-        evaluation.check_difficulty(args.difficulty)
         if not 0.0 <= args.guide <= 1.0:
             raise ValueError(f"--guide must be in 0..1, got {args.guide}")
         policies = [] if args.no_mode else [("mode", *training.load_checkpoint_policy(args.run))]

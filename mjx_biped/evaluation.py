@@ -538,9 +538,9 @@ histogram of the per-trial percentages in 10% bins. The interval comes from the 
 between the terrain samples' means (Student's t): the trials of one sample share its terrain
 and differ only by their random start (env spawn_lateral, spawn_yaw), pushes and drawn
 actions, so they are not independent, and the line says how many distinct walks the trials
-were. Trials run in parallel on the evaluation layout (seven artifacts, `eval_variants` random samples of the
-terrain), deterministic policy (--sample-actions: actions drawn as in training), no guide
-forces; --perturb adds random pushes of magnitude p.
+were. Trials run in parallel on the evaluation layout (seven artifacts, `eval_variants`
+random samples of the terrain), deterministic policy (--sample-actions: actions drawn as in
+training), no guide forces; --perturb adds random pushes of magnitude p.
 
 env.KEY=VALUE overrides change the evaluation world against the run's own config.json, e.g.
 `env.termination.leg_in_terrain=false` to judge a policy without the leg check, or
