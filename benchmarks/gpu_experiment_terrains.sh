@@ -3,7 +3,9 @@
 # trains (or resumes) into results-T/ with the same overrides, each process given an equal
 # share of FRACTION (default 0.8) of the GPU's memory, and each folder is packed into
 # $OUT/results-T.tgz (only the latest checkpoint of a run, so the next call can resume it
-# when every results-T/ is carried back). Whether cells side by side save device time
+# when every results-T/ is carried back). With PRESETS (a list of preset names), there is
+# one cell per terrain and preset instead: `--presets P` of TABLES into results-T-P/, packed
+# into $OUT/results-T-P.tgz (a table's ablation rows as one call). Whether cells side by side save device time
 # depends on the cell: two blind 256-env cells shared a card well (51k steps/s each against
 # about 60k alone), two with the depth camera got half of it each (19-20k against 39-44k
 # alone, RESULTS.md, 2026-12-21), and every cell compiles for itself, at once. The steps/s
@@ -12,6 +14,9 @@
 #   TERRAINS="gaps hurdles stairs steps" BUDGET=420 TABLES=main TRIALS=128 \
 #     MJX_BIPED_COMMIT=$(git rev-parse --short HEAD) \
 #     bash benchmarks/gpu_experiment_terrains.sh ppo.num_envs=256 num_evals=40
+#   TERRAINS=flat PRESETS="no-curriculum no-link" TABLES="ablations perturbations" \
+#     BUDGET=380 TRIALS=64 MJX_BIPED_COMMIT=$(git rev-parse --short HEAD) \
+#     bash benchmarks/gpu_experiment_terrains.sh ppo.num_envs=256 env.depth.enabled=false
 #
 # Trailing KEY=VALUE words are TrainConfig overrides for new runs, the same for every cell.
 set -u
@@ -24,22 +29,30 @@ here=$(dirname "$0")
 . "$here/jax_cache.sh"
 jax_cache_in  # one cache for every cell, unpacked and packed once
 export JAX_CACHE_NESTED=1
-# shellcheck disable=SC2086  # TERRAINS is a list of words
-n=$(echo $TERRAINS | wc -w)
+PRESETS=${PRESETS:-}
+cells=()  # terrain or terrain:preset
+for t in $TERRAINS; do
+  if [ -z "$PRESETS" ]; then cells+=("$t"); else for p in $PRESETS; do cells+=("$t:$p"); done; fi
+done
+n=${#cells[@]}
 share=$(awk -v f="$FRACTION" -v n="$n" 'BEGIN { printf "%.3f", f / n }')
 logs=$(mktemp -d)
 pids=()
-for t in $TERRAINS; do
-  TERRAIN=$t XLA_PYTHON_CLIENT_MEM_FRACTION=$share RESULTS=results-$t PACK="$OUT/results-$t.tgz" \
-    bash "$here/gpu_experiment.sh" "$@" > "$logs/$t.txt" 2>&1 &
+for c in "${cells[@]}"; do
+  t=${c%%:*}
+  if [ "$c" = "$t" ]; then name=$t; extra=(); else name=$t-${c#*:}; extra=(--presets "${c#*:}"); fi
+  TERRAIN=$t XLA_PYTHON_CLIENT_MEM_FRACTION=$share RESULTS=results-$name \
+    PACK="$OUT/results-$name.tgz" \
+    bash "$here/gpu_experiment.sh" "${extra[@]}" "$@" > "$logs/$name.txt" 2>&1 &
   pids+=($!)
 done
 i=0
-for t in $TERRAINS; do
-  wait "${pids[$i]}"; echo "cell $t rc=$? (memory share $share)"
+for c in "${cells[@]}"; do
+  wait "${pids[$i]}"; echo "cell $c rc=$? (memory share $share)"
   i=$((i + 1))
 done
-for t in $TERRAINS; do
-  echo "== $t"; tail -n 8 "$logs/$t.txt"
+for c in "${cells[@]}"; do
+  name=${c/:/-}
+  echo "== $c"; tail -n 8 "$logs/$name.txt"
 done
 jax_cache_out

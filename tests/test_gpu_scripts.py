@@ -235,6 +235,27 @@ def test_experiment_terrains_call(fake_bin: dict[str, str], tmp_path: pathlib.Pa
 
 
 
+def test_experiment_presets_call(fake_bin: dict[str, str], tmp_path: pathlib.Path) -> None:
+    # With PRESETS, one cell per terrain and preset: `--presets P` into results-T-P/.
+    presets = ["no-curriculum", "stages-1-2", "perturb-large"]
+    calls = _run("gpu_experiment_terrains.sh", fake_bin, ["ppo.num_envs=256"], tmp_path,
+                 TERRAINS="flat", PRESETS=" ".join(presets),
+                 TABLES="ablations perturbations", BUDGET="380", TRIALS="64")
+    assert len(calls) == 3
+    by_folder = {c[c.index("--results") + 1]: c for c in calls}
+    assert set(by_folder) == {f"results-flat-{p}" for p in presets}
+    for p in presets:
+        c = by_folder[f"results-flat-{p}"]
+        _check_experiments(c[2:])
+        assert c[c.index("--presets") + 1] == p and c[-1] == "ppo.num_envs=256"
+        assert c[2:4] == ["ablations", "perturbations"]
+        # the rows the cell trains: the ablation row and, for stages-1-2, the 50 N row too
+        rows = experiments.rows_with_presets(
+            experiments.rows_of(["ablations", "perturbations"]), [p])
+        assert len(rows) == {"no-curriculum": 1, "stages-1-2": 2, "perturb-large": 1}[p]
+        names = _members(pathlib.Path(fake_bin["OUT"]) / f"results-flat-{p}.tgz")
+        assert f"results-flat-{p}/experiment-flat.log" in names
+
 def test_the_compile_cache_travels_with_the_call(fake_bin: dict[str, str],
                                                  tmp_path: pathlib.Path) -> None:
     # A cache carried in is unpacked once for all cells and packed back once, grown by
