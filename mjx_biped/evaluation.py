@@ -194,6 +194,12 @@ def _eval_env(env_cfg: EnvConfig, difficulty: int, n_variants: int,
                          time_limit=time_limit)
 
 
+def clear_env_cache() -> None:
+    """Forget the kept evaluation envs and evaluators (their heightfields and rollouts)."""
+    _eval_env.cache_clear()
+    _EVALUATORS.clear()
+
+
 # --------------------------------------------------------------------------------------
 # Rollouts.
 

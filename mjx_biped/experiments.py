@@ -763,6 +763,26 @@ def update_readme(readme: pathlib.Path, table: str) -> bool:
 # The command line.
 
 
+def release_compiled() -> None:
+    """Drop the compiled training and evaluation functions of the cell just done.
+
+    One cell's programs serve no other (each preset, terrain and seed is its own config), but
+    JAX keeps every compiled executable alive: a call over a table's eight flat presets grew
+    1.2-1.4 GB per cell on the CPU (tiny runs, 8 envs) and died compiling the eighth on a
+    23 GB machine. Cleared between cells it grew 0.25-0.3 GB per cell (RESULTS.md).
+    """
+    import gc
+
+    import jax
+
+    from mjx_biped import evaluation, training
+
+    jax.clear_caches()
+    evaluation.clear_env_cache()
+    training.clear_policy_cache()
+    gc.collect()
+
+
 def build_parser() -> Any:
     import argparse
 
@@ -906,6 +926,7 @@ def main(argv: list[str] | None = None) -> int:
                 for cam in cameras:
                     for row in (r for r in rows if r.preset == preset):
                         evaluate_row(layout, kind, row, seed, cam, args.trials, command, say)
+                release_compiled()
     print(f"wrote {write_report(layout)}")
     return 0
 

@@ -596,6 +596,11 @@ def _inference_fn(cfg: TrainConfig, observation_size: tuple, action_size: int) -
     return ppo_networks.make_inference_fn(net)
 
 
+def clear_policy_cache() -> None:
+    """Forget the kept inference functions (and the compiled rollouts static on them)."""
+    _inference_fn.cache_clear()
+
+
 # --------------------------------------------------------------------------------------
 # Brax's evaluator, which we never run.
 

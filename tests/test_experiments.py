@@ -196,6 +196,35 @@ def test_presets_pick_the_rows_a_call_trains(tmp_path: pathlib.Path, monkeypatch
     assert experiments.rows_with_presets(rows, None) == rows
 
 
+def test_compiled_functions_are_released_between_cells(tmp_path: pathlib.Path,
+                                                        monkeypatch) -> None:
+    # JAX keeps every compiled program alive: a table's presets in one process grew 1.2-1.4 GB
+    # a cell on the CPU until the eighth died compiling. Each cell's are dropped after its rows.
+    from mjx_biped import evaluation, training
+
+    events = []
+    monkeypatch.setattr(experiments, "train_run",
+                        lambda layout, kind, preset, *a: events.append(("train", preset)))
+    monkeypatch.setattr(experiments, "evaluate_row",
+                        lambda layout, kind, row, *a: events.append(("eval", row.preset)))
+    monkeypatch.setattr(experiments, "release_compiled", lambda: events.append(("release",)))
+    argv = ["ablations", "perturbations", "--terrain", "flat", "--results", str(tmp_path / "r"),
+            "--presets", "stages-1-2", "no-link"]
+    assert experiments.main(argv) == 0
+    assert events == [("train", "stages-1-2"), ("eval", "stages-1-2"), ("eval", "stages-1-2"),
+                      ("release",), ("train", "no-link"), ("eval", "no-link"), ("release",)]
+    # and the real one empties the caches it names
+    cfg = training.resolve_config("flat", ["env.depth.enabled=false", "eval_variants=1"], 2,
+                                  None, 0, "full")
+    env = evaluation.eval_env_for(cfg, difficulty=1)
+    evaluation._EVALUATORS.append((env, object()))
+    assert evaluation._eval_env.cache_info().currsize >= 1
+    monkeypatch.undo()
+    experiments.release_compiled()
+    assert evaluation._eval_env.cache_info().currsize == 0 and not evaluation._EVALUATORS
+    assert training._inference_fn.cache_info().currsize == 0
+
+
 def test_a_blind_run_under_a_depth_name_is_refused(tmp_path: pathlib.Path, capsys) -> None:
     # A results folder from before the camera was in the name keeps its blind runs under
     # the depth name: resuming one as a depth run would be wrong, so say how to rename it.
