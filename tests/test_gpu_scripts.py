@@ -17,6 +17,7 @@ import pytest
 REPO = pathlib.Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "benchmarks"))
 import depth_march  # noqa: E402
+import experiments_memory  # noqa: E402
 import noise_scale  # noqa: E402
 import physics_settings  # noqa: E402
 import profile_step  # noqa: E402
@@ -380,3 +381,13 @@ def test_noise_scale_refuses_bad_input_in_one_line(tmp_path: pathlib.Path, capsy
             noise_scale.main(argv)
         err = capsys.readouterr().err.strip().splitlines()
         assert info.value.code == 2 and len(err) == 1 and all(w in err[0] for w in words), err
+
+
+def test_experiments_memory_parses_and_measures(capsys) -> None:
+    # The memory benchmark names a bad preset in one line and reads this process's RSS.
+    with pytest.raises(SystemExit) as info:
+        experiments_memory.build_parser().parse_args(["--presets", "moon"])
+    assert info.value.code == 2 and "invalid choice: 'moon'" in capsys.readouterr().err
+    args = experiments_memory.build_parser().parse_args([])
+    assert args.presets == ["no-curriculum", "no-stage-2", "no-stage-1"] and not args.keep_compiled
+    assert 10 < experiments_memory.resident_mb() < 1e6
