@@ -769,7 +769,8 @@ def release_compiled() -> None:
     One cell's programs serve no other (each preset, terrain and seed is its own config), but
     JAX keeps every compiled executable alive: a call over a table's eight flat presets grew
     1.2-1.4 GB per cell on the CPU (tiny runs, 8 envs) and died compiling the eighth on a
-    23 GB machine. Cleared between cells it grew 0.25-0.3 GB per cell (RESULTS.md).
+    23 GB machine. Cleared between cells it grew 0.13-0.25 GB per cell (RESULTS.md,
+    benchmarks/experiments_memory.py).
     """
     import gc
 
