@@ -47,7 +47,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     import throughput
 
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not pathlib.Path("/proc/self/status").exists():
+        parser.error("the resident set is read from /proc/self/status: Linux only")
     if args.keep_compiled:
         experiments.release_compiled = lambda: None
     rows = []

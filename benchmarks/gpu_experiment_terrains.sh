@@ -4,11 +4,12 @@
 # share of FRACTION (default 0.8) of the GPU's memory, and each folder is packed into
 # $OUT/results-T.tgz (only the latest checkpoint of a run, so the next call can resume it
 # when every results-T/ is carried back). With PRESETS (a list of preset names), there is
-# one cell per terrain and preset instead: `--presets P` of TABLES into results-T-P/, packed
-# into $OUT/results-T-P.tgz (a table's ablation rows as one call). Whether cells side by side save device time
-# depends on the cell: two blind 256-env cells shared a card well (51k steps/s each against
-# about 60k alone), two with the depth camera got half of it each (19-20k against 39-44k
-# alone, RESULTS.md, 2026-12-21), and every cell compiles for itself, at once. The steps/s
+# one cell per terrain and preset instead: `--presets P` of TABLES into results-T-P/,
+# packed into $OUT/results-T-P.tgz (a table's ablation rows as one call). Whether cells
+# side by side save device time depends on the cell: two blind 256-env cells shared a card
+# well (51k steps/s each against about 60k alone), two with the depth camera got half of
+# it each (19-20k against 39-44k alone, RESULTS.md, 2026-12-21), and every cell compiles
+# for itself, at once. The steps/s
 # each logs are shared-GPU figures, not throughput benchmarks.
 #
 #   TERRAINS="gaps hurdles stairs steps" BUDGET=420 TABLES=main TRIALS=128 \
@@ -40,7 +41,8 @@ logs=$(mktemp -d)
 pids=()
 for c in "${cells[@]}"; do
   t=${c%%:*}
-  if [ "$c" = "$t" ]; then name=$t; extra=(); else name=$t-${c#*:}; extra=(--presets "${c#*:}"); fi
+  name=${c/:/-}  # results-<terrain>[-<preset>]
+  if [ "$c" = "$t" ]; then extra=(); else extra=(--presets "${c#*:}"); fi
   TERRAIN=$t XLA_PYTHON_CLIENT_MEM_FRACTION=$share RESULTS=results-$name \
     PACK="$OUT/results-$name.tgz" \
     bash "$here/gpu_experiment.sh" "${extra[@]}" "$@" > "$logs/$name.txt" 2>&1 &
@@ -52,7 +54,6 @@ for c in "${cells[@]}"; do
   i=$((i + 1))
 done
 for c in "${cells[@]}"; do
-  name=${c/:/-}
-  echo "== $c"; tail -n 8 "$logs/$name.txt"
+  echo "== $c"; tail -n 8 "$logs/${c/:/-}.txt"  # the cell's name, as above
 done
 jax_cache_out
