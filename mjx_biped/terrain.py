@@ -110,7 +110,8 @@ TREAD = 0.30
 STAIRS_PER_FLIGHT = (5, 8)
 MAX_STAIR_LEVEL_LEFT = 3  # risers a down flight may leave above base level
 STONES_PER_RUN = (5, 8)
-STONE_SIZE = 0.30  # along x and across
+STONE_LENGTH = 0.30  # along the path
+STONE_WIDTH = 0.30  # across it
 STONE_OFFSET = (0.03, 0.15)  # magnitude of the alternating lateral offset
 
 FLAT_TURN_RADIUS = 0.75  # tight enough that a 142 deg bend fits the tile, wide enough to walk
@@ -364,7 +365,7 @@ def _walkway(
             n = count * tread
         else:  # STEPS
             count = int(rng.integers(STONES_PER_RUN[0], STONES_PER_RUN[1] + 1))
-            gap, stone = _idx(size), _idx(STONE_SIZE)
+            gap, stone = _idx(size), _idx(STONE_LENGTH)
             side = rng.choice([-1.0, 1.0])
             mags = rng.uniform(*STONE_OFFSET, size=count)
             n = count * stone + (count + 1) * gap
@@ -381,8 +382,8 @@ def _walkway(
     corridor = (iy >= iy0) & (iy < iy0 + _idx(CORRIDOR_WIDTH))
     heights = np.where(corridor[None, :], profile[:, None], PIT_DEPTH)
     for i0, n, y in stones:
-        j0 = _idx(y - STONE_SIZE / 2)
-        heights[i0 : i0 + n, j0 : j0 + _idx(STONE_SIZE)] = 0.0
+        j0 = _idx(y - STONE_WIDTH / 2)
+        heights[i0 : i0 + n, j0 : j0 + _idx(STONE_WIDTH)] = 0.0
     # The walkway: the stairs' own surface; for gaps, bars and stone runs, which all sit at
     # base level 0, the whole corridor at 0 from behind the spawn to the end of the run-out.
     if kind is TerrainKind.STAIRS:
