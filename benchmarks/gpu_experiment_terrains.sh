@@ -9,12 +9,12 @@
 # side by side save device time depends on the cell: two blind 256-env cells shared a card
 # well (51k steps/s each against about 60k alone), two with the depth camera got half of
 # it each (19-20k against 39-44k alone, RESULTS.md, 2026-12-21), and every cell compiles
-# for itself, at once. Eight blind cells together took under 35k steps/s (RESULTS.md,
-# 2026-12-24): none finished its first epoch of 2.29M steps (num_evals=10) in 520 s, and a
-# time budget is checked only between epochs, so nothing came back. Keep a cell's epoch
-# (num_timesteps / (num_evals - 1)) small enough that the first ends well inside BUDGET at
-# the shared rate: two or three cells, or num_evals=40 and up. The steps/s each logs are
-# shared-GPU figures, not throughput benchmarks.
+# for itself, at once. Eight blind cells together took under 35k steps/s, compiles
+# included (RESULTS.md, 2026-12-24): none finished its first epoch of 2.29M steps
+# (num_evals=10) in 520 s, and a time budget is checked only between epochs, so nothing
+# came back. Keep a cell's epoch (num_timesteps / (num_evals - 1)) small enough that the
+# first ends well inside BUDGET at the shared rate: two or three cells, or num_evals=40
+# and up. The steps/s each logs are shared-GPU figures, not throughput benchmarks.
 #
 #   TERRAINS="gaps hurdles stairs steps" BUDGET=420 TABLES=main TRIALS=128 \
 #     MJX_BIPED_COMMIT=$(git rev-parse --short HEAD) \
