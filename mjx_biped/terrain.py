@@ -110,7 +110,9 @@ TREAD = 0.30
 STAIRS_PER_FLIGHT = (5, 8)
 MAX_STAIR_LEVEL_LEFT = 3  # risers a down flight may leave above base level
 STONES_PER_RUN = (5, 8)
-STONE_LENGTH = 0.30  # along the path
+# Along the path. TILE_SIZE is sized for it: of the d12 tiles of seeds 0-59 (train and
+# eval), all fit up to 0.32 m, and at 0.34 m 3 of 120 overrun, which generate() refuses.
+STONE_LENGTH = 0.30
 STONE_WIDTH = 0.30  # across it
 STONE_OFFSET = (0.03, 0.15)  # magnitude of the alternating lateral offset
 
