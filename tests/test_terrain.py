@@ -164,6 +164,20 @@ def test_steps(d: int, layout: str, n_art: int) -> None:
             i += n
 
 
+def test_stone_length_and_width_vary_apart(monkeypatch: pytest.MonkeyPatch) -> None:
+    # A study of the stones' shape changes one constant; the other dimension keeps its size.
+    monkeypatch.setattr(T, "STONE_WIDTH", 0.50)
+    s = T.generate("steps", 5, 0)
+    band = corridor_band(s)
+    pieces = runs((s.heights[:, band] > T.PIT_DEPTH).any(axis=1))
+    stones = [(a, n) for a, n in pieces if n * CELL < 0.5]  # not the platforms (1.0 m and up)
+    assert len(stones) >= 2 * T.STONES_PER_RUN[0]  # two runs on a train tile
+    assert all(n * CELL == pytest.approx(T.STONE_LENGTH) for _, n in stones)
+    for a, n in stones:
+        (_, width), = runs(s.heights[a + n // 2] > T.PIT_DEPTH)
+        assert width * CELL == pytest.approx(0.50)
+
+
 def bends(path: np.ndarray) -> list[float]:
     """Total heading change (deg) of each bend of a polyline, straights between them."""
     heading = np.unwrap(np.arctan2(*np.diff(path.astype(np.float64), axis=0).T[::-1]))
