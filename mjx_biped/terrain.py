@@ -10,6 +10,9 @@ Geometry (all lengths in metres, tile-local coordinates unless said "world")
   stepping stones at d12 set the length, the flat curved path at d12 the width).
 * `heights[ix, iy]` is the surface height at x = ix * CELL, y = iy * CELL (sample points are
   cell centres, so a feature covering n samples is n * CELL long: a 4 cm gap is 2 samples).
+  MuJoCo's surface is linear between samples, so that length holds at half a wall's height:
+  at the top a gap of n samples opens n + 1 cells and a raised piece is flat over n - 1
+  (a 0.30 m stone's top is 0.28 m, the d1 stones' 4 cm gaps open 6 cm).
   MuJoCo's `hfield_data` is row-major with rows along y: write `heights.T`, normalised.
 * `walkway[ix, iy]` is the level of the walkway there, what the base's height is measured
   from (observation, base reward, guide target, the low-base fall): `heights` with each gap
