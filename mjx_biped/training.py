@@ -1049,6 +1049,20 @@ class CompileClock:
         return total
 
 
+def budget_note(steps_per_epoch: int, budget_s: float) -> str | None:
+    """What a time budget can and cannot stop, said at the start of a call (None: no budget).
+
+    The budget is checked as each epoch ends, so a first epoch longer than the budget runs
+    on past it and, if the call is killed at its limit, leaves no checkpoint: eight 256-env
+    cells sharing one GPU with epochs of 2.29M steps got none in 520 s (RESULTS.md).
+    """
+    if not budget_s > 0:
+        return None
+    return (f"time budget {budget_s:g} s: checked as each epoch ends, so the first "
+            f"({steps_per_epoch:,} steps, its compile included) must end inside it; more "
+            "reports (num_evals) make epochs shorter")
+
+
 def over_budget(elapsed_s: float, next_epoch_s: float, budget_s: float) -> bool:
     """Whether to stop now: the next epoch (train + evaluate, as long as the last one) would end
     past the wall-clock budget. A budget of 0 means none."""
@@ -1338,6 +1352,9 @@ class _Run:
         if remaining > 0:  # on a CPU the first epoch can take most of an hour: not a hang
             self.say(f"the next report{'' if self.checkpoint else ' (step 0 evaluation with it)'}"
                      f" comes when the first epoch of {plan.steps_per_epoch:,} steps ends")
+            note = budget_note(plan.steps_per_epoch, cfg.time_budget_s)
+            if note:
+                self.say(note)
         _brax_compat()
         self.compiles.__enter__()
         try:

@@ -278,6 +278,13 @@ def test_sampled_actions_of_a_checkpoint(run: dict, tmp_path: pathlib.Path,
 # ---- units ------------------------------------------------------------------------------
 
 
+def test_budget_note_says_the_first_epoch_must_fit() -> None:
+    assert training.budget_note(2_293_760, 0.0) is None  # no budget, nothing to say
+    note = training.budget_note(2_293_760, 400.0)
+    assert note is not None and "400 s" in note and "2,293,760 steps" in note
+    assert "num_evals" in note  # the lever
+
+
 def test_time_budget_stops_before_an_overrunning_epoch() -> None:
     assert not training.over_budget(100.0, 50.0, 0.0)  # 0 = no budget
     assert not training.over_budget(100.0, 50.0, 150.0)  # the next epoch ends on time
