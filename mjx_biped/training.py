@@ -696,12 +696,19 @@ def report_row(step: int, episode: dict, levels: dict | None, ev: dict | None,
 
 def stage_marks(rows: list[dict]) -> dict[str, int]:
     """Steps at which stage 1 and stage 2 completed: the first report where fewer than half
-    of the envs were still in that stage or an earlier one."""
+    of the envs were still in that stage or an earlier one, after one where at least half
+    were. A stage already behind most envs at the first report (a preset without it, such
+    as no-curriculum) gets no mark: it did not end during the run."""
     marks: dict[str, int] = {}
     for label, stages in (("stage 1 done", ("terrain",)), ("stage 2 done", ("terrain", "guide"))):
+        keys = [f"levels/stage_{s}" for s in stages]
+        seen = False  # a report with at least half the envs still in these stages
         for r in rows:
-            keys = [f"levels/stage_{s}" for s in stages]
-            if all(k in r for k in keys) and sum(r[k] for k in keys) < 0.5:
+            if not all(k in r for k in keys):
+                continue
+            if sum(r[k] for k in keys) >= 0.5:
+                seen = True
+            elif seen:
                 marks[label] = int(r["step"])
                 break
     return marks
@@ -723,9 +730,10 @@ def plot_curve(rows: list[dict], path: pathlib.Path, title: str) -> None:
         ax_d.plot(steps, [r["eval/distance_pct"] for r in ev], "o-", color="tab:blue")
         ax_d.fill_between(steps, [r["eval/distance_pct_ci95"][0] for r in ev],
                           [r["eval/distance_pct_ci95"][1] for r in ev], color="tab:blue",
-                          alpha=0.2, label="95% CI")
-        ax_d.legend(loc="upper left")
-    ax_d.set_ylabel("distance travelled (% of path)")
+                          alpha=0.2)
+    # The band is named in the label, not a legend: a legend box hid the stage marks'
+    # labels, which sit at the top left when a stage ends early (no-curriculum: at once).
+    ax_d.set_ylabel("distance travelled (% of path)\nband: 95% CI")
     ax_d.set_ylim(0, 100)
     ax_d.grid(alpha=0.3)
     tr = [r for r in rows if "train/sum_reward" in r]

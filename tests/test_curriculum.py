@@ -391,6 +391,13 @@ def test_levels_logged_per_stage_and_stage_marks():
     # stage 1 is done once fewer than half remain in it; stage 2 once fewer than half in 1 or 2
     assert training.stage_marks(rows) == {"stage 1 done": 20, "stage 2 done": 30}
     assert training.stage_marks(rows[:2]) == {}
+    # a preset without stages 1 and 2 (no-curriculum) starts past them: no mark at all
+    done = [{"step": s, "levels/stage_terrain": 0.0, "levels/stage_guide": 0.0} for s in (10, 20)]
+    assert training.stage_marks(done) == {}
+    # without stage 1 (no-stage-1) only stage 2 ends during the run
+    no_s1 = [{"step": 10, "levels/stage_terrain": 0.0, "levels/stage_guide": 1.0},
+             {"step": 20, "levels/stage_terrain": 0.0, "levels/stage_guide": 0.2}]
+    assert training.stage_marks(no_s1) == {"stage 2 done": 20}
 
 
 def test_env_rollout_with_always_successful_episodes_climbs_every_stage():
