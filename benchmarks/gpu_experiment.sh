@@ -7,6 +7,16 @@
 #   TERRAIN=stairs BUDGET=480 TABLES=main MJX_BIPED_COMMIT=$(git rev-parse --short HEAD) \
 #     bash benchmarks/gpu_experiment.sh ppo.num_envs=2048
 #
+# One ablation cell alone (a card shared by two cells trains fewer steps in all than one
+# cell alone, RESULTS.md 2026-12-24), into its own folder as gpu_experiment_terrains.sh
+# names it, so a later call resumes it with results-flat-no-link/ carried:
+#
+#   TERRAIN=flat BUDGET=420 TABLES=ablations RESULTS=results-flat-no-link \
+#     PACK=$OUT/results-flat-no-link.tgz MJX_BIPED_COMMIT=$(git rev-parse --short HEAD) \
+#     bash benchmarks/gpu_experiment.sh --presets no-link ppo.num_envs=256 \
+#     ppo.num_timesteps=20000000 num_evals=40 env.depth.enabled=false \
+#     env.path_obs.lookahead=0,0.5,1
+#
 # Trailing KEY=VALUE words are TrainConfig overrides for new runs; a resumed run keeps its
 # saved config but for the per-call ones (ppo.num_timesteps=N or --timesteps N extends it).
 # JAX_CACHE_IN=.snap/jaxcache.tgz carries XLA's compile cache in (benchmarks/jax_cache.sh).
