@@ -7,9 +7,10 @@
 #   TERRAIN=stairs BUDGET=480 TABLES=main MJX_BIPED_COMMIT=$(git rev-parse --short HEAD) \
 #     bash benchmarks/gpu_experiment.sh ppo.num_envs=2048
 #
-# One ablation cell alone (a card shared by two cells trains fewer steps in all than one
-# cell alone, RESULTS.md 2026-12-24), into its own folder as gpu_experiment_terrains.sh
-# names it, so a later call resumes it with results-flat-no-link/ carried:
+# One ablation cell alone (two blind cells sharing a card trained at 24-26k steps/s each,
+# one alone at 59-63k in another call, RESULTS.md 2026-12-24), into its own folder as
+# gpu_experiment_terrains.sh names it, so a later call resumes it with results-flat-no-link/
+# carried:
 #
 #   TERRAIN=flat BUDGET=420 TABLES=ablations RESULTS=results-flat-no-link \
 #     PACK=$OUT/results-flat-no-link.tgz MJX_BIPED_COMMIT=$(git rev-parse --short HEAD) \
