@@ -757,7 +757,9 @@ def plot_curve(rows: list[dict], path: pathlib.Path, title: str) -> None:
     ax_f.set_ylabel("f, p / 1000 N")
     ax_f.set_ylim(-0.05, 1.05)
     ax_l.grid(alpha=0.3)
-    for (label, step), color in zip(stage_marks(rows).items(), ("tab:green", "tab:red")):
+    colors = {"stage 1 done": "tab:green", "stage 2 done": "tab:red"}  # by stage, not order
+    for label, step in stage_marks(rows).items():
+        color = colors[label]
         for ax in (ax_d, ax_r, ax_l):
             ax.axvline(step, color=color, linestyle="--", linewidth=1)
         ax_d.annotate(label, (step, 95), color=color, fontsize=8, ha="left", va="top",
