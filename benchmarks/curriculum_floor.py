@@ -28,14 +28,17 @@ from mjx_biped import config as config_lib, curriculum, evaluation, presets  # n
 MEASURED_SPS = {256: 42_000.0, 4096: 106_864.0, 8192: 114_581.0}
 
 
-def episodes_per_env(rows: list[dict], num_envs: int) -> float:
+def episodes_per_env(rows: list[dict], num_envs: int, share: str | None = None) -> float:
     """Episodes each env has run, summed over a run's reports: the steps between two
-    reports over (envs x the mean training episode length the later one logged)."""
+    reports over (envs x the mean training episode length the later one logged). With
+    `share` (a metric such as "levels/stage_guide"), each report's count is weighted by the
+    share of envs that metric gives at its end: the episodes per env spent in that stage."""
     total, last = 0.0, 0
     for r in rows:
         length = r.get("train/length")
         if length:
-            total += (r["step"] - last) / (num_envs * float(length))
+            weight = 1.0 if share is None else float(r.get(share, 0.0))
+            total += (r["step"] - last) / (num_envs * float(length)) * weight
         last = r["step"]
     return total
 

@@ -29,6 +29,7 @@ In the global mode (`mode="global"`) one set of levels is shared: the batch adva
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import jax
 import jax.numpy as jnp
@@ -296,6 +297,26 @@ def advance(cfg: EnvConfig, levels: Levels) -> Levels:
         stage=jnp.where(is_t, s_terrain, jnp.where(is_g, s_guide, jnp.where(is_p, s_perturb, stage))
                         ).astype(jnp.int32),
     )
+
+
+def continuous_decay_episodes(cfg: EnvConfig) -> int | None:
+    """Stage-2 episodes per env after which the continuous decay takes f from the guide's
+    initial level under guide_threshold, ending stage 2 (None: no continuous decay).
+
+    The count does not depend on the batch, but the env steps it costs do: each env sees
+    num_envs times fewer episodes per env step than one env would. The paper, which trains one
+    env, found x0.995 "a similar rate" to its success-based decay: 598 episodes from f 1 to
+    0.05. With 256 envs the success-based decay took 27-38 episodes per env on flat
+    (benchmarks/stage2_episodes.py, RESULTS.md 2026-12-24).
+    """
+    c = cfg.curriculum
+    if c.continuous_decay <= 0 or c.hold_guide or not c.stage2:
+        return None
+    f0 = cfg.guide.initial_level
+    if f0 < c.guide_threshold:  # f starts under the threshold: the first episode ends it
+        return 1
+    # f0 r^n < threshold first at n = floor(log(threshold / f0) / log(r)) + 1
+    return math.floor(math.log(c.guide_threshold / f0) / math.log(c.continuous_decay)) + 1
 
 
 def _continuous(cfg: EnvConfig, levels: Levels, episodes: jax.Array | float = 1.0) -> Levels:

@@ -1073,6 +1073,29 @@ def budget_note(steps_per_epoch: int, budget_s: float) -> str | None:
             "reports (num_evals) make epochs shorter")
 
 
+def decay_note(cfg: TrainConfig, total_steps: int) -> str | None:
+    """What a continuous guide decay (the continuous-decay ablation) needs of a run's length,
+    said at its start (None: no continuous decay).
+
+    x0.995 per episode is the paper's rate, chosen to match its success-based decay with one
+    env; with hundreds of envs each sees few episodes, and on flat at 256 envs the guide was
+    still at f 0.79 after 15.1M steps (RESULTS.md, 2026-12-24), so a short run measures a
+    guided policy, not the ablation. The bound: stage 2 can end inside the run only if its
+    episodes average under total_steps / num_envs / episodes steps (stage 1 takes some too).
+    """
+    episodes = curriculum.continuous_decay_episodes(cfg.env)
+    if episodes is None:
+        return None
+    c, envs = cfg.env.curriculum, cfg.ppo.num_envs
+    per_env = total_steps / envs
+    return (f"continuous decay x{c.continuous_decay:g} per stage-2 episode: f falls under "
+            f"guide_threshold {c.guide_threshold:g} after {episodes:,} episodes per env; "
+            f"{total_steps:,} steps over {envs:,} envs end stage 2 only if its episodes "
+            f"average under {per_env / episodes:,.0f} steps (the time limit is "
+            f"{cfg.env.episode_steps:,}); a rate R ends it after n episodes where R = "
+            f"{c.guide_threshold:g}^(1/n) (env.curriculum.continuous_decay=R)")
+
+
 def over_budget(elapsed_s: float, next_epoch_s: float, budget_s: float) -> bool:
     """Whether to stop now: the next epoch (train + evaluate, as long as the last one) would end
     past the wall-clock budget. A budget of 0 means none."""
@@ -1362,9 +1385,10 @@ class _Run:
         if remaining > 0:  # on a CPU the first epoch can take most of an hour: not a hang
             self.say(f"the next report{'' if self.checkpoint else ' (step 0 evaluation with it)'}"
                      f" comes when the first epoch of {plan.steps_per_epoch:,} steps ends")
-            note = budget_note(plan.steps_per_epoch, cfg.time_budget_s)
-            if note:
-                self.say(note)
+            for note in (budget_note(plan.steps_per_epoch, cfg.time_budget_s),
+                         decay_note(cfg, plan.total)):
+                if note:
+                    self.say(note)
         _brax_compat()
         self.compiles.__enter__()
         try:

@@ -30,7 +30,7 @@ import pytest
 from brax.training.acme import running_statistics, specs
 
 from mjx_biped import config as config_lib
-from mjx_biped import evaluation, networks, rewards, training
+from mjx_biped import curriculum, evaluation, networks, rewards, training
 from mjx_biped.config import CNNConfig, PPOConfig, TrainConfig
 from conftest import subprocess_env
 
@@ -283,6 +283,27 @@ def test_budget_note_says_the_first_epoch_must_fit() -> None:
     note = training.budget_note(2_293_760, 400.0)
     assert note is not None and "400 s" in note and "2,293,760 steps" in note
     assert "num_evals" in note  # the lever
+
+
+def test_decay_note_says_how_long_a_continuous_decay_takes() -> None:
+    """The paper's x0.995 per episode needs 598 stage-2 episodes per env to take f from 1
+    under 0.05; at 256 envs a 25.6M-step run ends stage 2 only with episodes under 167 steps."""
+    cfg = training.resolve_config("flat", ["ppo.num_envs=256"], on_cpu=False)
+    assert training.decay_note(cfg, 25_559_040) is None  # the full curriculum decays on success
+    decay = training.resolve_config("flat", ["ppo.num_envs=256"], ablation="continuous-decay",
+                                    on_cpu=False)
+    assert curriculum.continuous_decay_episodes(decay.env) == 598  # 0.995^598 = 0.0499
+    assert 0.995 ** 597 >= 0.05 > 0.995 ** 598
+    note = training.decay_note(decay, 25_559_040)
+    assert note is not None and "598 episodes per env" in note
+    assert "under 167 steps" in note  # 25,559,040 / 256 / 598 = 167.0
+    assert "continuous_decay=R" in note  # the lever
+    fast = training.resolve_config("flat", ["env.curriculum.continuous_decay=0.9"],
+                                   ablation="continuous-decay", on_cpu=False)
+    assert curriculum.continuous_decay_episodes(fast.env) == 29  # 0.9^28 = 0.052, 0.9^29 = 0.047
+    held = training.resolve_config("flat", ["env.curriculum.hold_guide=true"],
+                                   ablation="continuous-decay", on_cpu=False)
+    assert curriculum.continuous_decay_episodes(held.env) is None  # a held guide never decays
 
 
 def test_time_budget_stops_before_an_overrunning_epoch() -> None:
