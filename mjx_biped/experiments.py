@@ -437,17 +437,21 @@ def _unfinished(records: list[dict]) -> str:
 
 def curriculum_state(summary: dict | None) -> str:
     """Where one run's curriculum stood (a `train_curriculum` summary) in a few words:
-    'done' when every env had finished it, else 'stage 3 at 412 N' (the stage most envs
-    were in; for stage 3, the mean push level over all envs), '-' when unknown."""
+    'done' when every env had finished it, else the stage most envs were in and that
+    stage's level, as a mean over all envs: 'stage 1 at d6.8' (difficulty), 'stage 2 at
+    f 0.79' (guide level: a continuous decay's policy at 0.79 was trained with most of the
+    guide on), 'stage 3 at 412 N' (push magnitude); '-' when unknown."""
     if not summary or "stages" not in summary:
         return "-"
     stages = {k: v for k, v in summary["stages"].items() if k != "done"}
     if not stages or summary["stages"].get("done", 0.0) >= 1.0:
         return "done"
     most = max(stages, key=stages.get)
-    push = (f" at {summary['perturb_mean']:.0f} N"
-            if most == str(int(CurriculumStage.PERTURB)) and "perturb_mean" in summary else "")
-    return f"stage {most}{push}"
+    level = {str(int(CurriculumStage.TERRAIN)): ("difficulty_mean", "d{:.1f}"),
+             str(int(CurriculumStage.GUIDE)): ("guide_mean", "f {:.2f}"),
+             str(int(CurriculumStage.PERTURB)): ("perturb_mean", "{:.0f} N")}.get(most)
+    at = f" at {level[1].format(summary[level[0]])}" if level and level[0] in summary else ""
+    return f"stage {most}{at}"
 
 
 def _mean_sps(rows: list[dict]) -> float | None:
@@ -527,8 +531,9 @@ def render_report(records: list[dict]) -> str:
         "been run yet. A cell marked `blind` was trained without the depth camera (the state",
         "and the path command only), which the paper's policies had. A cell marked `stage s`",
         "comes from a policy whose curriculum had not ended: most of its envs were still in",
-        "stage s when training stopped (`at p N`, for stage 3: the mean push level over its",
-        "envs), where the paper's policies finished theirs. How each number was made (trials,",
+        "stage s when training stopped, at the mean level over its envs of that stage's",
+        "curriculum (`d` difficulty, `f` guide level, `N` push magnitude), where the paper's",
+        "policies finished theirs. How each number was made (trials,",
         "seed, steps, wall-clock, cards, commit, command) is listed under the tables.",
         "",
     ]

@@ -86,16 +86,16 @@ def test_report_marks_cells_whose_curriculum_had_not_ended() -> None:
     """A policy still in stage 3 (412 N) says so beside its number; one whose curriculum
     ended, or a record from before the field, has no mark; several seeds count them."""
     def rec(kind: str, seed: int, pct: float, stages: dict | None,
-            perturb_mean: float = 412.2) -> dict:
+            perturb_mean: float = 412.2, guide_mean: float = 0.0) -> dict:
         r = _record(kind, "full", seed, pct, "Eval with +-1000 N: curriculum 50->1000 N",
                     perturb=1000.0)
         if stages is not None:
             r["train_curriculum"] = {"stages": stages, "difficulty_mean": 10.0,
-                                     "guide_mean": 0.0, "perturb_mean": perturb_mean}
+                                     "guide_mean": guide_mean, "perturb_mean": perturb_mean}
         return r
 
     records = [rec("stairs", 0, 8.2, {"3": 1.0}), rec("flat", 0, 80.0, {"done": 1.0}),
-               rec("gaps", 0, 30.0, None), rec("hurdles", 0, 20.0, {"2": 0.6, "3": 0.4}),
+               rec("gaps", 0, 30.0, None), rec("hurdles", 0, 20.0, {"2": 0.6, "3": 0.4}, guide_mean=0.273),
                rec("steps", 0, 20.0, {"3": 0.5, "done": 0.5}),
                rec("steps", 1, 30.0, {"done": 1.0})]
     pert = experiments.render_report(records).split("## Stage 3")[1].split("##")[0]
@@ -104,11 +104,15 @@ def test_report_marks_cells_whose_curriculum_had_not_ended() -> None:
     assert by_kind["stairs"] == "8.2 [7.2, 9.2] stage 3 at 412 N (45.6)"
     assert by_kind["flat"] == "80.0 [79.0, 81.0] (87.1)"
     assert by_kind["gaps"] == "30.0 [29.0, 31.0] (35.7)"
-    assert by_kind["hurdles"] == "20.0 [19.0, 21.0] stage 2 (28.6)"
+    assert by_kind["hurdles"] == "20.0 [19.0, 21.0] stage 2 at f 0.27 (28.6)"  # mean guide
     assert by_kind["steps"] == "25.0 +- 7.1 (2 seeds) 1 of 2 unfinished (24.5)"
     # the README's policy table says the same of each policy, finished ones as 'done'
     assert experiments.curriculum_state(records[0]["train_curriculum"]) == "stage 3 at 412 N"
     assert experiments.curriculum_state({"stages": {"done": 1.0}}) == "done"
+    # stage 1: the mean difficulty (a no-stage-2 policy stopped short of d10)
+    assert experiments.curriculum_state({"stages": {"1": 0.9, "done": 0.1},
+                                         "difficulty_mean": 6.8125}) == "stage 1 at d6.8"
+    assert experiments.curriculum_state({"stages": {"2": 1.0}}) == "stage 2"  # no level saved
     assert experiments.curriculum_state(None) == "-"
     blind = rec("flat", 0, 12.0, {"3": 1.0}, perturb_mean=613.3)
     blind["depth"] = False
