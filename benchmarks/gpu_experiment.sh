@@ -8,7 +8,7 @@
 #     bash benchmarks/gpu_experiment.sh ppo.num_envs=2048
 #
 # One ablation cell alone (two blind cells sharing a card trained at 24-26k steps/s each,
-# one alone at 59-63k in another call, RESULTS.md 2026-12-24), into its own folder as
+# one alone at 47-55k, RESULTS.md 2026-12-24: twice the steps per call), into its own folder as
 # gpu_experiment_terrains.sh names it, so a later call resumes it with results-flat-no-link/
 # carried:
 #

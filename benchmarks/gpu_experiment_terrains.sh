@@ -6,14 +6,13 @@
 # when every results-T/ is carried back). With PRESETS (a list of preset names), there is
 # one cell per terrain and preset instead: `--presets P` of TABLES into results-T-P/,
 # packed into $OUT/results-T-P.tgz (a table's ablation rows as one call). Cells side by side
-# seem to split the card rather than add to it (figures from different calls, not a
-# same-call comparison), and every cell compiles for itself, at once: two blind 256-env
-# cells trained at 24-26k steps/s each on an H200 (RESULTS.md, 2026-12-24), where one alone
-# made 59-63k there (2026-12-21, an older commit); two with the depth camera got 19-20k each
-# against 39-44k alone (2026-12-21). (The 51k of a blind cell "shared" on 2026-12-21 was
-# beside a depth cell that was mostly compiling.) Once compiled, one cell alone likely
-# trains the most steps per second of device time; side by side saves only the compiles' and
-# the calls' start-up time. Eight blind cells together took under 35k steps/s, compiles
+# split the card rather than add to it, and every cell compiles for itself, at once: two
+# blind 256-env cells trained at 24-26k steps/s each on an H200 (dde09ac), and one alone
+# at 47-55k (e1b24e9, RESULTS.md 2026-12-24, both days' calls on H200s); two with the depth
+# camera got 19-20k each against 39-44k alone (2026-12-21). (The 51k of a blind cell
+# "shared" on 2026-12-21 was beside a depth cell that was mostly compiling.) So side by
+# side trains as many steps in all, each cell half of them; it saves the compiles' and the
+# calls' start-up time, and one alone gets each cell furthest per call. Eight blind cells together took under 35k steps/s, compiles
 # included (2026-12-24): none finished its first epoch of 2.29M steps (num_evals=10) in 520
 # s, and a time budget is checked only between epochs, so nothing came back. Keep a cell's
 # epoch (num_timesteps / (num_evals - 1)) small enough that the first ends well inside
