@@ -1078,11 +1078,12 @@ def decay_note(cfg: TrainConfig, total_steps: int) -> str | None:
     said at its start (None: no continuous decay).
 
     x0.995 per episode is the paper's rate, "a similar rate to our decay approach" there;
-    ours decays by success in 27-190 stage-2 episodes per env (benchmarks/stage2_episodes.py),
+    ours ends stage 2 by success in 27-115 episodes per env (benchmarks/stage2_episodes.py),
     so with hundreds of envs each sees too few episodes for it: on flat at 256 envs the
     guide was still at f 0.79 after 15.1M steps (RESULTS.md, 2026-12-24), and a short run
-    measures a guided policy, not the ablation. The bound: stage 2 can end inside the run only if its
-    episodes average under total_steps / num_envs / episodes steps (stage 1 takes some too).
+    measures a guided policy, not the ablation. The bound: stage 2 can end inside the run
+    only if its episodes average under total_steps / num_envs / episodes steps (stage 1
+    takes some too).
     """
     episodes = curriculum.continuous_decay_episodes(cfg.env)
     if episodes is None:
