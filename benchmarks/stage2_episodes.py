@@ -1,9 +1,10 @@
 """How many stage-2 episodes per env a run's guide decay took, and the continuous rate like it.
 
 The paper's continuous-decay ablation lowers f by x0.995 every stage-2 episode, a rate it
-found "similar" to its success-based decay (x0.65 per advance) with one env: 598 episodes
-from f 1 to under 0.05. With hundreds of envs each env sees far fewer episodes for the same
-policy, so the rate that matches the success-based decay is another. For each run directory
+found "similar" to its success-based decay (x0.65 per advance): 598 episodes from f 1 to
+under 0.05. With hundreds of envs the policy learns from all of them, so each env needs far
+fewer episodes of its own to earn its advances, and the rate that matches the
+success-based decay is another. For each run directory
 this reads its metrics.jsonl and config.json and estimates the stage-2 episodes per env
 
     sum over reports of  (steps in the report / num_envs / train/length) * levels/stage_guide

@@ -304,10 +304,11 @@ def continuous_decay_episodes(cfg: EnvConfig) -> int | None:
     initial level under guide_threshold, ending stage 2 (None: no continuous decay).
 
     The count does not depend on the batch, but the env steps it costs do: each env sees
-    num_envs times fewer episodes per env step than one env would. The paper, which trains one
-    env, found x0.995 "a similar rate" to its success-based decay: 598 episodes from f 1 to
-    0.05. With 256 envs the success-based decay took 27-38 episodes per env on flat
-    (benchmarks/stage2_episodes.py, RESULTS.md 2026-12-24).
+    num_envs times fewer episodes per env step than one env would, while the policy learns
+    from all of them. The paper found x0.995 "a similar rate" to its success-based decay:
+    598 episodes from f 1 to 0.05 (it does not say how many envs it ran). With 256 envs our
+    success-based decay took 27-38 episodes per env on flat (benchmarks/stage2_episodes.py,
+    RESULTS.md 2026-12-24).
     """
     c = cfg.curriculum
     if c.continuous_decay <= 0 or c.hold_guide or not c.stage2:

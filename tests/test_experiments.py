@@ -95,7 +95,8 @@ def test_report_marks_cells_whose_curriculum_had_not_ended() -> None:
         return r
 
     records = [rec("stairs", 0, 8.2, {"3": 1.0}), rec("flat", 0, 80.0, {"done": 1.0}),
-               rec("gaps", 0, 30.0, None), rec("hurdles", 0, 20.0, {"2": 0.6, "3": 0.4}, guide_mean=0.273),
+               rec("gaps", 0, 30.0, None),
+               rec("hurdles", 0, 20.0, {"2": 0.6, "3": 0.4}, guide_mean=0.273),
                rec("steps", 0, 20.0, {"3": 0.5, "done": 0.5}),
                rec("steps", 1, 30.0, {"done": 1.0})]
     pert = experiments.render_report(records).split("## Stage 3")[1].split("##")[0]
