@@ -29,10 +29,12 @@ sys.path.insert(0, str(HERE))  # curriculum_floor.episodes_per_env
 
 import curriculum_floor  # noqa: E402
 
-from mjx_biped import curriculum, evaluation, training  # noqa: E402
+from mjx_biped import curriculum, evaluation, presets, training  # noqa: E402
 from mjx_biped.config import EnvConfig  # noqa: E402
 
 STAGE2 = "levels/stage_guide"  # the share of envs in stage 2 at a report's end
+# The paper's rate, x0.995 per stage-2 episode, as the continuous-decay preset holds it.
+PAPER_RATE = presets.PRESETS["continuous-decay"]["curriculum"]["continuous_decay"]
 
 
 def stage2_episodes(rows: list[dict], num_envs: int) -> tuple[float, float, int | None,
@@ -86,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
                  f"not emptied by the last report (mean f {row['guide_mean_at_end']:.3f})")
         print(f"{run}: {row['stage2_episodes_per_env']} stage-2 episodes per env from the "
               f"report at {first:,} ({cfg.ppo.num_envs} envs, {length:,.0f} steps an "
-              f"episode), {ended}; x0.995 needs {paper} episodes, "
+              f"episode), {ended}; x{PAPER_RATE:g} needs {paper} episodes, "
               f"{row['paper_rate_env_steps']:,} env steps at that length")
     if args.json:
         write_rows(args.json, run_meta(), out)
@@ -94,8 +96,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _with_paper_rate(env_cfg: EnvConfig) -> EnvConfig:
-    """`env_cfg` with the paper's continuous decay, x0.995 per stage-2 episode."""
-    c = dataclasses.replace(env_cfg.curriculum, continuous_decay=0.995, hold_guide=False,
+    """`env_cfg` with the paper's continuous decay (PAPER_RATE per stage-2 episode)."""
+    c = dataclasses.replace(env_cfg.curriculum, continuous_decay=PAPER_RATE, hold_guide=False,
                             stage2=True)
     return dataclasses.replace(env_cfg, curriculum=c)
 
