@@ -22,7 +22,8 @@ Where things go (all under --results, default results/):
 The camera is part of a run's name: a run with the depth camera (the paper's setting) has
 none, one without it (`env.depth.enabled=false`, the state and the path command only: the
 CPU profile's default) is `-blind`, so one results folder holds both for a cell. A training
-call trains the camera its config has (overrides and, on a CPU, the CPU profile). With
+call trains the camera its config has (overrides and, on a CPU, the CPU profile); a call
+that starts one camera's run beside the other's says which word would resume that one. With
 `--no-train`, and for `export`, the runs of every camera present are used, or only the one
 an `env.depth.enabled=...` word names; `export` takes the depth run before the blind one.
 PAPER.md shows a cell's depth records where it has any, else its blind ones (marked).
@@ -330,6 +331,14 @@ def train_run(layout: Layout, kind: str, preset: str, seed: int, camera: str,
     else:
         cfg = training.resolve_config(kind, overrides, num_envs, timesteps, seed, preset)
         checkpoint = None
+        other = BLIND if camera == DEPTH else DEPTH
+        other_dir = layout.run(kind, preset, seed, other)
+        if training.has_finished_checkpoint(other_dir):
+            # A call meant to resume the other camera's run but missing its
+            # env.depth.enabled word lands here: say so before the compile, not after it.
+            say(f"{run_dir}: a new {camera} run; the {other} run {other_dir.name} beside it is "
+                f"left as it is (add env.depth.enabled={str(other == DEPTH).lower()} to resume "
+                "that one)")
         training.prepare_run(run_dir, cfg, resume=False)
     if time_budget:
         cfg = dataclasses.replace(cfg, time_budget_s=float(time_budget))

@@ -348,6 +348,31 @@ def test_a_run_without_a_finished_checkpoint_starts_afresh(tmp_path: pathlib.Pat
     assert "starting the run afresh" in said[-1]
 
 
+def test_a_new_run_beside_the_other_cameras_says_so(tmp_path: pathlib.Path,
+                                                      monkeypatch) -> None:
+    """A call without the env.depth.enabled word of an existing blind run starts the depth
+    run of that row (a different run, by design) and says which word resumes the blind one."""
+    from mjx_biped import training
+
+    layout = experiments.Layout(tmp_path / "r")
+    blind = layout.run("flat", "full", 0, "blind")
+    blind.mkdir(parents=True)
+    training.save_config(training.resolve_config("flat", ["env.depth.enabled=false"], 64, None,
+                                                 0, "full"), training.RunDir(blind).config)
+    fake_checkpoint(blind / "checkpoints")
+    calls, said = [], []
+    monkeypatch.setattr(training, "train",
+                        lambda cfg, run_dir, resume, checkpoint, **kw: calls.append(run_dir))
+    experiments.train_run(layout, "flat", "full", 0, "depth", [], None, 64, None, said.append)
+    assert calls == [layout.run("flat", "full", 0, "depth")]
+    assert len(said) == 1 and "full-blind-s0" in said[0], said
+    assert "env.depth.enabled=false" in said[0], said
+    # a first run with nothing beside it (seed 1) says nothing
+    said.clear()
+    experiments.train_run(layout, "flat", "full", 1, "depth", [], None, 64, None, said.append)
+    assert said == []
+
+
 def test_committed_policies_are_whole() -> None:
     """Every policies/<terrain>/ on main loads as the README says: its checkpoint is the
     step and parameters policy.json names, its config is the terrain's, and the README's
