@@ -20,6 +20,9 @@
 #
 # Trailing KEY=VALUE words are TrainConfig overrides for new runs; a resumed run keeps its
 # saved config but for the per-call ones (ppo.num_timesteps=N or --timesteps N extends it).
+# Repeat the first call's words to resume: without env.depth.enabled=false the call names
+# the depth run, not the blind one carried, and starts that afresh (it says so in its log;
+# 2026-12-24 lost a call so).
 # JAX_CACHE_IN=.snap/jaxcache.tgz carries XLA's compile cache in (benchmarks/jax_cache.sh).
 # Every SNAP_EVERY seconds (default 60; 0: never) while the experiments run, $PACK is
 # replaced by a whole snapshot (pack_results.sh --snapshot): a call the device tool kills at
