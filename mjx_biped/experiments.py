@@ -140,6 +140,11 @@ def camera_of(cfg: Any) -> str:
     return DEPTH if cfg.env.depth.enabled else BLIND
 
 
+def other_camera(camera: str) -> str:
+    """The camera that is not `camera`."""
+    return BLIND if camera == DEPTH else DEPTH
+
+
 def named_camera(overrides: list[str]) -> str | None:
     """The camera an `env.depth.enabled=...` override names (the last one wins); None if none."""
     from mjx_biped import config as config_lib
@@ -331,7 +336,7 @@ def train_run(layout: Layout, kind: str, preset: str, seed: int, camera: str,
     else:
         cfg = training.resolve_config(kind, overrides, num_envs, timesteps, seed, preset)
         checkpoint = None
-        other = BLIND if camera == DEPTH else DEPTH
+        other = other_camera(camera)
         other_dir = layout.run(kind, preset, seed, other)
         if training.has_finished_checkpoint(other_dir):
             # A call meant to resume the other camera's run but missing its
@@ -913,7 +918,7 @@ def main(argv: list[str] | None = None) -> int:
                     except training.UsageError as e:
                         parser.error(str(e))
                     if differ == ["env.depth.enabled"]:
-                        other = BLIND if cam == DEPTH else DEPTH
+                        other = other_camera(cam)
                         parser.error(f"{layout.run(kind, preset, seed, cam)} holds a {other} "
                                      f"run under a {cam} run's name (a results folder from "
                                      "before the camera was in the name?); rename it to "
