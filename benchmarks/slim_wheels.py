@@ -23,12 +23,34 @@ from __future__ import annotations
 import argparse
 import os
 import pathlib
+import subprocess
 import sys
 import tempfile
 import zipfile
 
 # Prefixes (inside a wheel) that no import on the device reaches; see the docstring.
 DROP = ("mujoco/experimental/", "mujoco/mjx/test_data/")
+CALL_LIMIT = 64 * 2**20  # what one device call carries: tracked files + carry paths
+
+
+def tracked_bytes(root: pathlib.Path) -> int | None:
+    """Bytes of the files git tracks under `root` (what every device call carries), or
+    None outside a git checkout."""
+    try:
+        out = subprocess.run(["git", "-C", str(root), "ls-files", "-z"], check=True,
+                             capture_output=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    files = (root / f for f in out.decode().split("\0") if f)
+    return sum(f.stat().st_size for f in files if f.is_file())
+
+
+def headroom_line(tracked: int, wheels: int) -> str:
+    """How much of a call's 64 MiB the tracked files and the wheels leave."""
+    left = CALL_LIMIT - tracked - wheels
+    return (f"a device call carries {tracked / 1e6:.1f} MB of tracked files + "
+            f"{wheels / 1e6:.1f} MB of wheels: {left / 2**20:.1f} MiB of its 64 MiB left"
+            + ("" if left > 0 else " (over: it will be refused)"))
 
 
 def _dropped(name: str, drop: tuple[str, ...]) -> bool:
@@ -86,6 +108,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{w.name}: {saved / 1e6:.1f} MB smaller")
     total = sum(w.stat().st_size for w in wheels)
     print(f"{len(wheels)} wheels in {folder}/: {total / 1e6:.1f} MB")
+    tracked = tracked_bytes(folder.resolve().parent)
+    if tracked is not None:
+        print(headroom_line(tracked, total))
     return 0
 
 

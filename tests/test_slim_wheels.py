@@ -68,3 +68,18 @@ def test_slim_wheels_refuses_a_wheel_that_is_not_a_zip(tmp_path: pathlib.Path, c
         slim_wheels.main(["--dir", str(tmp_path)])
     assert e.value.code == 2
     assert "is not a wheel" in capsys.readouterr().err
+
+
+def test_the_headroom_line_says_what_a_call_has_left() -> None:
+    line = slim_wheels.headroom_line(33_020_942, 13_073_708)
+    assert line.startswith("a device call carries 33.0 MB of tracked files + 13.1 MB of wheels")
+    assert "20.0 MiB of its 64 MiB left" in line and "over" not in line
+    over = slim_wheels.headroom_line(33_020_942, 35_363_896)
+    assert "-1.2 MiB" in over and "it will be refused" in over
+
+
+def test_tracked_bytes_counts_the_checkout(tmp_path: pathlib.Path) -> None:
+    assert slim_wheels.tracked_bytes(tmp_path) is None  # not a git checkout
+    repo = pathlib.Path(__file__).resolve().parent.parent
+    n = slim_wheels.tracked_bytes(repo)
+    assert n is not None and n > (repo / "README.md").stat().st_size
