@@ -33,12 +33,17 @@ DROP = ("mujoco/experimental/", "mujoco/mjx/test_data/")
 CALL_LIMIT = 64 * 2**20  # what one device call carries: tracked files + carry paths
 
 
-def tracked_bytes(root: pathlib.Path) -> int | None:
-    """Bytes of the files git tracks under `root` (what every device call carries), or
-    None outside a git checkout."""
+def _git(where: pathlib.Path, *args: str) -> bytes:
+    return subprocess.run(["git", "-C", str(where), *args], check=True,
+                          capture_output=True).stdout
+
+
+def tracked_bytes(where: pathlib.Path) -> int | None:
+    """Bytes of the files git tracks in the checkout holding `where` (all of it, what every
+    device call carries, wherever in it `where` is), or None outside a git checkout."""
     try:
-        out = subprocess.run(["git", "-C", str(root), "ls-files", "-z"], check=True,
-                             capture_output=True).stdout
+        root = pathlib.Path(_git(where, "rev-parse", "--show-toplevel").decode().strip())
+        out = _git(root, "ls-files", "-z")
     except (OSError, subprocess.CalledProcessError):
         return None
     files = (root / f for f in out.decode().split("\0") if f)
@@ -108,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{w.name}: {saved / 1e6:.1f} MB smaller")
     total = sum(w.stat().st_size for w in wheels)
     print(f"{len(wheels)} wheels in {folder}/: {total / 1e6:.1f} MB")
-    tracked = tracked_bytes(folder.resolve().parent)
+    tracked = tracked_bytes(folder.resolve())
     if tracked is not None:
         print(headroom_line(tracked, total))
     return 0
