@@ -25,9 +25,8 @@
 # 2026-12-24 lost a call so).
 # JAX_CACHE_IN=.snap/jaxcache.tgz carries XLA's compile cache in (benchmarks/jax_cache.sh).
 # Every SNAP_EVERY seconds (default 60; 0: never) while the experiments run, $PACK is
-# replaced by a whole snapshot (pack_results.sh --snapshot): a call the device tool kills at
-# its limit (the machine's start-up counts against the session's device time, so the limit
-# can come before BUDGET) still returns its log and latest checkpoint.
+# replaced by a whole snapshot (snapshots.sh): a call the device tool kills at its limit
+# still returns its log and latest checkpoint.
 set -u
 : "${OUT:?set OUT to the output folder}"
 TERRAIN=${TERRAIN:-stairs}
@@ -36,27 +35,18 @@ TABLES=${TABLES:-main}
 TRIALS=${TRIALS:-500}
 RESULTS=${RESULTS:-results}
 PACK=${PACK:-$OUT/results.tgz}  # where the packed results folder goes
-SNAP_EVERY=${SNAP_EVERY:-60}
 mkdir -p "$RESULTS"
 . "$(dirname "$0")/jax_cache.sh"
 [ -n "${JAX_CACHE_NESTED:-}" ] || jax_cache_in
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv > "$RESULTS/gpu.txt" 2>&1
-stop_snaps=$(mktemp -u)  # its existence ends the snapshot loop (after a pack in progress)
-if [ "$SNAP_EVERY" -gt 0 ]; then
-  (t=0
-   while sleep 1 && [ ! -e "$stop_snaps" ]; do
-     t=$((t + 1))
-     [ $((t % SNAP_EVERY)) -eq 0 ] && bash "$(dirname "$0")/pack_results.sh" --snapshot "$RESULTS" "$PACK"
-   done) &
-  snapper=$!
-fi
+. "$(dirname "$0")/snapshots.sh"
+snapshots_start "$RESULTS" "$PACK"
 # The budget covers the training call; evaluation (500 trials) follows it.
 timeout $((BUDGET + 120)) python -m mjx_biped.experiments $TABLES --terrain "$TERRAIN" \
   --time-budget "$BUDGET" --trials "$TRIALS" --results "$RESULTS" "$@" \
   > "$RESULTS/experiment-$TERRAIN.log" 2>&1
 echo "experiments rc=$?" >> "$RESULTS/experiment-$TERRAIN.log"
-# Stop the snapshots and wait for one being written, so it cannot replace the final pack.
-if [ -n "${snapper:-}" ]; then touch "$stop_snaps"; wait "$snapper"; rm -f "$stop_snaps"; fi
+snapshots_stop
 bash "$(dirname "$0")/pack_results.sh" "$RESULTS" "$PACK"
 [ -n "${JAX_CACHE_NESTED:-}" ] || jax_cache_out
 tail -n 30 "$RESULTS/experiment-$TERRAIN.log"

@@ -1613,7 +1613,9 @@ def init_distributed(coordinator: str, num_processes: int, process_id: int) -> N
 def main(argv: list[str] | None = None, prog: str = "train.py") -> int:
     """train.py: parse, check every input before writing anything, train."""
     parser = build_parser(prog)
-    args = parser.parse_args(argv)
+    # Intermixed: KEY=VALUE words may come before, between and after the options, as in
+    # eval.py (plain parse_args takes only the first run of them and rejects the rest).
+    args = parser.parse_intermixed_args(argv)
     overrides = list(args.overrides) + list(args.set_overrides)
     for item in overrides:
         if "=" not in item:

@@ -56,6 +56,9 @@ TRAIN_CASES = [
     (["--terrain", "flat", "ppo.nope=1"], ["unknown config key", "num_envs"]),
     (["--terrain", "flat", "--set", "ppo.num_envs=many"], ["ppo.num_envs", "int"]),
     (["--terrain", "flat", "seed"], ["KEY=VALUE"]),
+    # Overrides on both sides of an option are all read (the last one is the bad one).
+    (["--terrain", "flat", "seed=1", "--num-envs", "8", "ppo.nope=1"],
+     ["unknown config key", "num_envs"]),
     (["--terrain", "flat", "eval_difficulty=13"], ["eval_difficulty", "1..12"]),
     (["--terrain", "flat", "--run-dir", "{existing}"], ["exists", "--resume"]),
     (["--resume", "--run-dir", "{new}"], ["nothing to resume"]),

@@ -69,7 +69,7 @@ def _run(script: str, env: dict[str, str], args: list[str], cwd: pathlib.Path,
 
 
 def _check_train(argv: list[str]) -> None:
-    args = training.build_parser().parse_args(argv)
+    args = training.build_parser().parse_intermixed_args(argv)
     assert args.ablation in training.ABLATIONS
     training.resolve_config(args.terrain, args.overrides, args.num_envs, args.timesteps,
                             args.seed, args.ablation, on_cpu=False)
@@ -175,6 +175,41 @@ def test_a_snapshot_packs_the_latest_finished_checkpoint_and_deletes_nothing(
     assert steps == {"000000002000"} and "results/experiment-steps.log" in names
     assert len(list(ck.iterdir())) == 3  # nothing deleted: the training is still running
     assert not list(tmp_path.glob("out.tgz.*"))  # no partial archive left beside it
+
+
+def test_train_call_forks_then_packs_the_latest_checkpoint(
+        fake_bin: dict[str, str], tmp_path: pathlib.Path) -> None:
+    # A fork of a committed run under a changed rule, then its evaluation, into RESULTS.
+    words = ["--terrain", "steps", "--init-from", "benchmarks/policies/steps_43M",
+             "init.levels=true", "env.curriculum.successes_to_advance=2", "--timesteps",
+             "60000000", "ppo.num_envs=256", "num_evals=30"]
+    calls = _run("gpu_train.sh", fake_bin, words, tmp_path, RESULTS="results-fork",
+                 RUN="steps/streak2-s0", BUDGET="440", TRIALS="128")
+    assert [c[0] for c in calls] == ["train.py", "eval.py"]
+    train, ev = calls
+    args = training.build_parser().parse_intermixed_args(train[1:])
+    assert args.run_dir == "results-fork/runs/steps/streak2-s0" and args.no_progress
+    assert args.time_budget == 440 and args.init_from == "benchmarks/policies/steps_43M"
+    cfg = training.resolve_config(args.terrain, ["init.path=x"] + args.overrides,
+                                  args.num_envs, args.timesteps, args.seed, args.ablation,
+                                  on_cpu=False)
+    assert cfg.env.curriculum.successes_to_advance == 2 and cfg.init.levels
+    eargs = evaluation.build_parser().parse_args(ev[1:])
+    assert eargs.trials == 128 and ev[1] == "results-fork/runs/steps/streak2-s0"
+    names = _members(pathlib.Path(fake_bin["OUT"]) / "results-fork.tgz")
+    assert "results-fork/train-steps-streak2-s0.log" in names
+    ckpts = [n for n in names if "/checkpoints/0" in n]
+    assert ckpts and all("000000002000" in n for n in ckpts)  # only the latest travels
+    log = (tmp_path / "results-fork/train-steps-streak2-s0.log").read_text()
+    assert "train rc=0" in log and "eval rc=0" in log
+
+
+def test_train_call_resumes(fake_bin: dict[str, str], tmp_path: pathlib.Path) -> None:
+    calls = _run("gpu_train.sh", fake_bin, ["--resume"], tmp_path, RESULTS="results-fork",
+                 RUN="steps/streak2-s0", BUDGET="480")
+    args = training.build_parser().parse_intermixed_args(calls[0][1:])
+    assert args.resume and args.run_dir == "results-fork/runs/steps/streak2-s0"
+    assert args.time_budget == 480
 
 
 def test_an_experiment_call_killed_at_its_limit_returns_its_last_checkpoint(
