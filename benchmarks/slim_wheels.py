@@ -1,6 +1,7 @@
 """Shrink the wheels in .whl/ (from ../shared/device/fetch-wheels.sh) for the trip to the GPU.
 
-A device call carries the tracked files and its `carry` paths, 64 MiB in all. With the
+A device call carries the checkout's files (tracked, and untracked but not ignored) and
+its `carry` paths, 64 MiB in all. With the
 committed policies (28.6 MB of tracked files on 2026-12-24) and the wheels as fetched
 (35.4 MB) a call had 3 MiB to spare: too little for XLA's compile cache (7-15 MB) or a few
 more committed policies. Most of the wheels' bytes are parts a training call never imports:
@@ -30,7 +31,7 @@ import zipfile
 
 # Prefixes (inside a wheel) that no import on the device reaches; see the docstring.
 DROP = ("mujoco/experimental/", "mujoco/mjx/test_data/")
-CALL_LIMIT = 64 * 2**20  # what one device call carries: tracked files + carry paths
+CALL_LIMIT = 64 * 2**20  # what one device call carries: the checkout's files + carry paths
 
 
 def _git(where: pathlib.Path, *args: str) -> bytes:
@@ -38,22 +39,23 @@ def _git(where: pathlib.Path, *args: str) -> bytes:
                           capture_output=True).stdout
 
 
-def tracked_bytes(where: pathlib.Path) -> int | None:
-    """Bytes of the files git tracks in the checkout holding `where` (all of it, what every
-    device call carries, wherever in it `where` is), or None outside a git checkout."""
+def checkout_bytes(where: pathlib.Path) -> int | None:
+    """Bytes of the checkout's files that every device call carries, wherever in it `where`
+    is: the tracked ones and the untracked ones git does not ignore (a new file not yet
+    committed travels too); None outside a git checkout."""
     try:
         root = pathlib.Path(_git(where, "rev-parse", "--show-toplevel").decode().strip())
-        out = _git(root, "ls-files", "-z")
+        out = _git(root, "ls-files", "-z", "--cached", "--others", "--exclude-standard")
     except (OSError, subprocess.CalledProcessError):
         return None
-    files = (root / f for f in out.decode().split("\0") if f)
+    files = {root / f for f in out.decode().split("\0") if f}  # a set: no file twice
     return sum(f.stat().st_size for f in files if f.is_file())
 
 
-def headroom_line(tracked: int, wheels: int) -> str:
-    """How much of a call's 64 MiB the tracked files and the wheels leave."""
-    left = CALL_LIMIT - tracked - wheels
-    return (f"a device call carries {tracked / 1e6:.1f} MB of tracked files + "
+def headroom_line(checkout: int, wheels: int) -> str:
+    """How much of a call's 64 MiB the checkout's files and the wheels leave."""
+    left = CALL_LIMIT - checkout - wheels
+    return (f"a device call carries {checkout / 1e6:.1f} MB of the checkout's files + "
             f"{wheels / 1e6:.1f} MB of wheels: {left / 2**20:.1f} MiB of its 64 MiB left"
             + ("" if left > 0 else " (over: it will be refused)"))
 
@@ -113,9 +115,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{w.name}: {saved / 1e6:.1f} MB smaller")
     total = sum(w.stat().st_size for w in wheels)
     print(f"{len(wheels)} wheels in {folder}/: {total / 1e6:.1f} MB")
-    tracked = tracked_bytes(folder.resolve())
-    if tracked is not None:
-        print(headroom_line(tracked, total))
+    checkout = checkout_bytes(folder.resolve())
+    if checkout is not None:
+        print(headroom_line(checkout, total))
     return 0
 
 

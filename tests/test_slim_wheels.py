@@ -4,6 +4,7 @@ training call imports, their RECORD rows with them, and keep every other byte.""
 from __future__ import annotations
 
 import pathlib
+import subprocess
 import sys
 import zipfile
 
@@ -72,14 +73,22 @@ def test_slim_wheels_refuses_a_wheel_that_is_not_a_zip(tmp_path: pathlib.Path, c
 
 def test_the_headroom_line_says_what_a_call_has_left() -> None:
     line = slim_wheels.headroom_line(33_020_942, 13_073_708)
-    assert line.startswith("a device call carries 33.0 MB of tracked files + 13.1 MB of wheels")
+    assert line.startswith(
+        "a device call carries 33.0 MB of the checkout's files + 13.1 MB of wheels")
     assert "20.0 MiB of its 64 MiB left" in line and "over" not in line
     over = slim_wheels.headroom_line(33_020_942, 35_363_896)
     assert "-1.2 MiB" in over and "it will be refused" in over
 
 
-def test_tracked_bytes_counts_the_checkout(tmp_path: pathlib.Path) -> None:
-    assert slim_wheels.tracked_bytes(tmp_path) is None  # not a git checkout
-    repo = pathlib.Path(__file__).resolve().parent.parent
-    n = slim_wheels.tracked_bytes(repo)
-    assert n is not None and n > (repo / "README.md").stat().st_size
+def test_checkout_bytes_counts_what_a_call_carries(tmp_path: pathlib.Path) -> None:
+    assert slim_wheels.checkout_bytes(tmp_path) is None  # not a git checkout
+    repo = tmp_path / "repo"
+    (repo / "sub").mkdir(parents=True)
+    subprocess.run(["git", "init", "-q", str(repo)], check=True)
+    (repo / ".gitignore").write_text("ignored/\n")  # 9 bytes, untracked: carried
+    (repo / "tracked.txt").write_bytes(b"x" * 100)
+    subprocess.run(["git", "-C", str(repo), "add", "tracked.txt"], check=True)
+    (repo / "sub" / "new.txt").write_bytes(b"y" * 20)  # untracked, not ignored: carried
+    (repo / "ignored").mkdir()
+    (repo / "ignored" / "big.bin").write_bytes(b"z" * 5000)  # ignored: not carried
+    assert slim_wheels.checkout_bytes(repo / "sub") == 100 + 20 + 9  # from anywhere in it
