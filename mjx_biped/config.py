@@ -103,6 +103,12 @@ class GuideConfig:
     # weight on it, a flat walker that walks unguided 2-4% (guide.effort, RESULTS.md): a
     # capped lift leaves the guide's balance and progress help but not the weight.
     max_lift: float = 0.0
+    # Not in the paper (0 = no cap): the most forward force the gantry may apply along the
+    # path, as a fraction of the weight (braking is left alone). At f 0.275 the steps
+    # policy forked under two successes walks 59.2% of d10 guided and 8.9% without the
+    # forward damper, on about 3% of its weight pushed forward (RESULTS.md): a capped push
+    # leaves the rest of the guide but asks the policy for its own speed.
+    max_push: float = 0.0
     # Not in the paper either (0 = no cap): the most righting torque (roll and pitch together)
     # the gantry may apply, as a lever arm in m times the weight (N m / N). Under max_lift the
     # gaps policy still falls unguided and keeps 17% of its guided walk on the wrench alone,

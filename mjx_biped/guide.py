@@ -28,7 +28,7 @@ def check_guide(guide: GuideConfig, perturb: PerturbConfig, control_hz: float) -
         gains = getattr(guide, key)
         if len(gains) != 3 or not all(math.isfinite(g) and g >= 0 for g in gains):
             problems.append(f"guide.{key} must be 3 gains >= 0, got {gains}")
-    for key in ("joint_kp", "joint_kd", "max_lift", "max_righting"):
+    for key in ("joint_kp", "joint_kd", "max_lift", "max_push", "max_righting"):
         value = getattr(guide, key)
         if not (math.isfinite(value) and value >= 0):
             problems.append(f"guide.{key} must be >= 0, got {value}")
@@ -68,8 +68,9 @@ def base_wrench(cfg: GuideConfig, level: jax.Array, pos: jax.Array, lin_vel: jax
     Targets: speed `goal_speed` along the path heading, no lateral offset from the centreline,
     z at `target_height`, roll and pitch zero, yaw along the path, all other velocities zero.
     Gains act in the path frame (forward, lateral, up), so a curve turns the gantry with it.
-    With `cfg.max_lift` > 0 the upward force is capped at that fraction of `weight` (N); with
-    `cfg.max_righting` > 0 the righting torque (roll and pitch, as one vector about the
+    With `cfg.max_lift` > 0 the upward force is capped at that fraction of `weight` (N), and
+    with `cfg.max_push` > 0 the forward one (along the path heading; braking is not capped);
+    with `cfg.max_righting` > 0 the righting torque (roll and pitch, as one vector about the
     horizontal) is capped at `max_righting * weight` N m, its direction kept, the yaw torque not.
     """
     to_world = yaw_rotation(path_heading)
@@ -77,7 +78,7 @@ def base_wrench(cfg: GuideConfig, level: jax.Array, pos: jax.Array, lin_vel: jax
     kp_lin, kd_lin = jnp.array(cfg.base_kp_lin), jnp.array(cfg.base_kd_lin)
     pos_err = jnp.array([0.0, -lateral, target_height - pos[2]])  # no target on forward position
     vel_err = jnp.array([goal_speed, 0.0, 0.0]) - v_path
-    force = to_world @ (kp_lin * pos_err + kd_lin * vel_err)
+    force = kp_lin * pos_err + kd_lin * vel_err  # path frame until the caps are applied
     # Roll and pitch errors act about the heading frame's x and y; yaw about world z.
     kp_rot, kd_rot = jnp.array(cfg.base_kp_rot), jnp.array(cfg.base_kd_rot)
     heading_to_world = yaw_rotation(rpy[2])
@@ -85,11 +86,15 @@ def base_wrench(cfg: GuideConfig, level: jax.Array, pos: jax.Array, lin_vel: jax
     torque = kp_rot * ang_err - kd_rot * (heading_to_world.T @ ang_vel)  # heading frame
     scale = base_scale(cfg, level)
     force, torque = scale * force, scale * torque
-    if (cfg.max_lift > 0 or cfg.max_righting > 0) and not weight > 0:
-        raise ValueError("guide.max_lift and guide.max_righting cap the gantry against the "
-                         f"robot's weight: base_wrench needs that weight (N > 0), got {weight}")
+    if (cfg.max_lift > 0 or cfg.max_push > 0 or cfg.max_righting > 0) and not weight > 0:
+        raise ValueError("guide.max_lift, guide.max_push and guide.max_righting cap the gantry "
+                         "against the robot's weight: base_wrench needs that weight (N > 0), "
+                         f"got {weight}")
     if cfg.max_lift > 0:
         force = force.at[2].set(jnp.minimum(force[2], cfg.max_lift * weight))
+    if cfg.max_push > 0:
+        force = force.at[0].set(jnp.minimum(force[0], cfg.max_push * weight))
+    force = to_world @ force
     if cfg.max_righting > 0:
         tilt = torque[:2]
         norm = jnp.sqrt(jnp.sum(tilt ** 2))

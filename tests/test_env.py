@@ -124,6 +124,7 @@ BAD_ENV_SETTINGS = [
     ("guide.joint_kp=-1", "guide.joint_kp must be >= 0"),
     ("guide.base_kd_lin=1,2,-3", "guide.base_kd_lin must be 3 gains >= 0"),
     ("guide.max_lift=-0.5", "guide.max_lift must be >= 0"),
+    ("guide.max_push=inf", "guide.max_push must be >= 0"),
     ("guide.max_righting=nan", "guide.max_righting must be >= 0"),
     ("guide.base_zero_at=1", "guide.base_zero_at must be a guide level in"),
     ("perturb.rate_hz=500", "perturb.rate_hz must be in 0..sim.control_hz (120)"),

@@ -131,6 +131,20 @@ def test_base_wrench_targets() -> None:
                                guide.base_wrench(cfg, jnp.float32(1.0), **high), atol=1e-6)
     with pytest.raises(ValueError, match="needs that weight"):
         guide.base_wrench(capped, jnp.float32(1.0), **b)
+    # guide.max_push caps the forward force (along the path heading) the same way; braking,
+    # the other axes and the torque stay. At rest on a path heading 90 deg: kd x 1 m/s = 500 N
+    # forward (+y in the world), capped at 0.02 x 400 N = 8 N.
+    push = GuideConfig(max_push=0.02)
+    rest = dict(args, path_heading=jnp.float32(np.pi / 2), rpy=jnp.array([0.05, 0.0, 1.0]))
+    w_p = np.asarray(guide.base_wrench(push, jnp.float32(1.0), **rest, weight=400.0))
+    w_0 = np.asarray(guide.base_wrench(cfg, jnp.float32(1.0), **rest))
+    assert w_0[1] == pytest.approx(500.0, abs=1e-2) and w_p[1] == pytest.approx(8.0, abs=1e-4)
+    np.testing.assert_allclose(w_p[[0, 2, 3, 4, 5]], w_0[[0, 2, 3, 4, 5]], atol=1e-4)
+    fast = dict(rest, lin_vel=jnp.array([0.0, 1.5, 0.0]))  # 0.5 m/s over: braked, uncapped
+    np.testing.assert_allclose(guide.base_wrench(push, jnp.float32(1.0), **fast, weight=400.0),
+                               guide.base_wrench(cfg, jnp.float32(1.0), **fast), atol=1e-4)
+    with pytest.raises(ValueError, match="max_push"):
+        guide.base_wrench(push, jnp.float32(1.0), **rest)
     # guide.max_righting caps the (roll, pitch) torque's norm at that lever arm x the weight,
     # keeping its direction, after the level scales it; the force and the yaw torque stay.
     tilted = dict(b, rpy=jnp.array([0.1, -0.2, 0.3]), path_heading=jnp.float32(0.5))
@@ -206,15 +220,17 @@ def test_effort_reported_per_step_over_finished_episodes() -> None:
 
 @pytest.fixture(scope="module")
 def capped() -> tuple[object, dict]:
-    """A zero policy's first second under the full guide with both of the gantry's caps
-    (guide.max_lift=0.1, guide.max_righting=0.005): one env and one compile for the two
-    tests below. Each cap binds on its own axes (lift: z force; righting: roll and pitch
-    torque), and the zero policy sags and leans into both."""
+    """A zero policy's first second under the full guide with the gantry's three caps
+    (guide.max_lift=0.1, guide.max_push=0.5, guide.max_righting=0.005): one env and one
+    compile for the tests below. Each cap binds on its own axes (lift: z force; push: the
+    forward force; righting: roll and pitch torque), and the zero policy sags, lags and
+    leans into all three."""
     import mjx_biped
     from mjx_biped import config as config_lib
     from mjx_biped.config import EnvConfig
 
     cfg = config_lib.with_overrides(EnvConfig(), ["depth.enabled=false", "guide.max_lift=0.1",
+                                                  "guide.max_push=0.5",
                                                   "guide.max_righting=0.005"])
     env = mjx_biped.make_env("flat", cfg, **ENV_KW)
     state = jax.jit(env.reset_at)(jax.random.PRNGKey(1), make_levels(1, guide=1.0))
@@ -231,6 +247,16 @@ def test_env_caps_the_gantry_lift_at_max_lift(capped) -> None:
     assert lift.max() == pytest.approx(0.1, abs=1e-5)  # it reaches the cap and stays under
     assert 0.05 < lift.mean() <= 0.1 + 1e-6
     np.testing.assert_allclose(rec["xfrc_base"][:120, 2].max(), 0.1 * env.weight, rtol=1e-4)
+
+
+def test_env_caps_the_forward_push_at_max_push(capped) -> None:
+    """With guide.max_push the gantry never pushes the base forward along the path with more
+    than that share of the weight: a zero policy starts at rest, 1 m/s behind the target
+    (500 N of push uncapped, 1.2 weights), and is pushed at the cap until it catches up."""
+    env, rec = capped
+    push = rec["metrics"]["guide_push"][:120]
+    assert push[:3].max() == pytest.approx(0.5, rel=1e-4)  # it starts at the cap
+    assert push.max() <= 0.5 * (1 + 1e-4)
 
 
 def test_env_caps_the_righting_torque_at_max_righting(capped) -> None:
