@@ -312,6 +312,34 @@ def test_the_compile_cache_travels_with_the_call(fake_bin: dict[str, str],
         "jaxcache.tgz", "results-gaps.tgz", "results-stairs.tgz"]
 
 
+def test_a_compile_cache_over_the_limit_keeps_its_newest_entries(tmp_path: pathlib.Path) -> None:
+    # Eight 40 kB entries of random bytes (they do not compress), oldest first, under a
+    # 150 kB limit: the pack holds the newest that fit, not nothing (the whole cache was lost
+    # once it outgrew what a call returns, session 51).
+    cache, out = tmp_path / "jaxcache", tmp_path / "out"
+    cache.mkdir(), out.mkdir()
+    for i in range(8):
+        entry = cache / f"jit_f{i}-cache"
+        entry.write_bytes(os.urandom(40_000))
+        os.utime(entry, (1_700_000_000 + i, 1_700_000_000 + i))
+    env = {**os.environ, "OUT": str(out), "JAX_COMPILATION_CACHE_DIR": str(cache),
+           "JAX_CACHE_OUT_LIMIT": "150000"}
+    script = REPO / "benchmarks" / "jax_cache.sh"
+    res = subprocess.run(["bash", "-c", f". {script}; jax_cache_out"], env=env,
+                         capture_output=True, text=True, check=True)
+    kept = sorted(n.lstrip("./") for n in _members(out / "jaxcache.tgz"))
+    assert (out / "jaxcache.tgz").stat().st_size <= 150_000
+    assert 1 <= len(kept) <= 3
+    assert kept == [f"jit_f{i}-cache" for i in range(8 - len(kept), 8)]  # the newest
+    assert f"the newest {len(kept)} of 8 entries" in res.stdout
+    # Under the limit everything goes, as before.
+    res = subprocess.run(["bash", "-c", f". {script}; jax_cache_out"],
+                         env={**env, "JAX_CACHE_OUT_LIMIT": "1000000"},
+                         capture_output=True, text=True, check=True)
+    assert len([n for n in _members(out / "jaxcache.tgz") if "jit_" in n]) == 8
+    assert "8 entries ->" in res.stdout
+
+
 def test_an_empty_compile_cache_is_not_packed(fake_bin: dict[str, str],
                                               tmp_path: pathlib.Path) -> None:
     _run("gpu_experiment.sh", fake_bin, [], tmp_path, TERRAIN="stairs", BUDGET="480")
