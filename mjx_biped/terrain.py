@@ -118,6 +118,9 @@ STONES_PER_RUN = (5, 8)
 STONE_LENGTH = 0.30
 STONE_WIDTH = 0.30  # across it
 STONE_OFFSET = (0.03, 0.15)  # magnitude of the alternating lateral offset
+# Height of the ground between and beside a run's stones: the pit. A study of what the
+# slots cost a four-sphere sole raises it (a sole in a shallow slot is caught, not lost).
+STONE_FLOOR = PIT_DEPTH
 
 FLAT_TURN_RADIUS = 0.75  # tight enough that a 142 deg bend fits the tile, wide enough to walk
 FLAT_STRAIGHT = (0.8, 1.2)  # straight after each bend (before lengthening for clearance)
@@ -374,7 +377,7 @@ def _walkway(
             side = rng.choice([-1.0, 1.0])
             mags = rng.uniform(*STONE_OFFSET, size=count)
             n = count * stone + (count + 1) * gap
-            profile[c : c + n] = PIT_DEPTH
+            profile[c : c + n] = STONE_FLOOR
             for j in range(count):
                 offset = side * (-1.0) ** j * mags[j]
                 stones.append((c + gap + j * (stone + gap), stone, yc + offset))

@@ -178,6 +178,27 @@ def test_stone_length_and_width_vary_apart(monkeypatch: pytest.MonkeyPatch) -> N
         assert width * CELL == pytest.approx(0.50)
 
 
+def test_stone_floor_raises_only_the_runs(monkeypatch: pytest.MonkeyPatch) -> None:
+    # The slots and the ground beside the stones take STONE_FLOOR; outside the corridor it
+    # stays the pit, and the stones' tops stay at 0.
+    monkeypatch.setattr(T, "STONE_FLOOR", -0.05)
+    s = T.generate("steps", 1, 0)
+    band = corridor_band(s)
+    outside = np.ones(s.heights.shape[1], bool)
+    outside[band] = False
+    assert np.allclose(np.unique(s.heights[:, band]), [T.PIT_DEPTH, -0.05, 0.0])  # float32
+    assert np.all(s.heights[:, outside] == T.PIT_DEPTH)
+    # Two runs of 5-8 stones on a train tile; inside a run, the rows with no stone top are
+    # the 4 cm slots (one before each stone, one after the last): floor across the corridor.
+    slots = 0
+    for a, n in runs(np.isclose(s.heights[:, band], -0.05).any(axis=1)):
+        run = s.heights[a : a + n, band]
+        no_top = ~(run == 0.0).any(axis=1)
+        assert np.allclose(run[no_top], -0.05)
+        slots += len(runs(no_top))
+    assert slots >= 2 * (T.STONES_PER_RUN[0] + 1)
+
+
 def bends(path: np.ndarray) -> list[float]:
     """Total heading change (deg) of each bend of a polyline, straights between them."""
     heading = np.unwrap(np.arctan2(*np.diff(path.astype(np.float64), axis=0).T[::-1]))
