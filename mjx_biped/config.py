@@ -34,6 +34,13 @@ class SimConfig:
     ls_iterations: int = 8  # line-search iterations
     impl: str = "jax"  # MJX implementation ("jax"; "warp" where mujoco_warp is installed)
     model_dir: str = ""  # folder holding scene.xml/biped.xml; "" = the repo's models/mjcf
+    # The foot's box collides with the terrain as well as its four sole spheres: a flat sole
+    # that spans a slot narrower than the foot (d1's 4 cm between stones), where the spheres
+    # alone let a corner pair drop in and the foot pivot. Off by default: issue 2's robot
+    # collides with the four spheres only, and so do all the committed policies. Its bottom
+    # sits 5 mm above the spheres', so on even ground they still carry the foot. Not in the
+    # paper.
+    foot_box_collides: bool = False
 
     @property
     def control_dt(self) -> float:

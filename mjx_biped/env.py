@@ -25,7 +25,8 @@ from mujoco import mjx
 
 from mjx_biped import curriculum, gait, guide, paths, rewards, sensing, terrain
 from mjx_biped.config import EnvConfig, SimConfig, TerminationConfig
-from mjx_biped.robot import TERRAIN_GEOM, TERRAIN_HFIELD, Robot, model_dir, resolve
+from mjx_biped.robot import (FOOT_BODIES, SOLE_NAMES, TERRAIN_GEOM, TERRAIN_HFIELD, Robot,
+                             model_dir, resolve)
 
 OBS_STATE = "state"
 OBS_DEPTH = "pixels/depth"  # Brax's vision PPO keeps "pixels/" keys out of normalisation
@@ -86,6 +87,25 @@ def _hfield_layout(spec: mujoco.MjSpec, grid: terrain.TerrainGrid) -> np.ndarray
     return elevation
 
 
+# Contacts MJX's heightfield colliders emit per geom pair (hfield_sphere and hfield_convex
+# alike); scene.xml's max_contact_points (32) is the eight soles' share.
+HFIELD_PAIR_CONTACTS = 4
+
+
+def _foot_boxes_collide(spec: mujoco.MjSpec) -> None:
+    """sim.foot_box_collides: each foot's box meets the terrain as its sole spheres do (same
+    contact dimension and friction), and MJX's contact cap grows by the boxes' share, so
+    that they do not starve the spheres of slots. The state's eight contacts stay the
+    spheres' (sensing.sole_contacts matches by geom id)."""
+    sole = spec.geom(SOLE_NAMES[0])
+    for name in FOOT_BODIES:  # each foot's box geom carries its body's name
+        box = spec.geom(name)
+        box.contype, box.conaffinity, box.condim = sole.contype, 0, sole.condim
+        box.friction = sole.friction
+    cap = spec.numeric("max_contact_points")
+    cap.data = [cap.data[0] + HFIELD_PAIR_CONTACTS * len(FOOT_BODIES)]
+
+
 def build_model(cfg: EnvConfig, grid: terrain.TerrainGrid,
                 edit: Callable[[mujoco.MjSpec], None] | None = None) -> mujoco.MjModel:
     """Compile scene.xml with the terrain grid and the config's physics settings.
@@ -98,6 +118,8 @@ def build_model(cfg: EnvConfig, grid: terrain.TerrainGrid,
     spec.option.timestep = cfg.sim.timestep
     spec.option.iterations = cfg.sim.solver_iterations
     spec.option.ls_iterations = cfg.sim.ls_iterations
+    if cfg.sim.foot_box_collides:
+        _foot_boxes_collide(spec)
     if edit is not None:
         edit(spec)
     model = spec.compile()

@@ -160,3 +160,41 @@ def test_foot_geoms_are_each_foots_box_and_soles(scene: mujoco.MjModel) -> None:
         names = {_name(scene, mujoco.mjtObj.mjOBJ_GEOM, int(g)) for g in ids}
         assert names == {f"{side}_foot", *(f"{side}_sole_{c}" for c in R.SOLE_CORNERS)}
         assert set(soles.tolist()) <= set(ids.tolist())
+
+
+def test_foot_box_collides_only_when_asked() -> None:
+    # sim.foot_box_collides: each foot's box meets the terrain too (MuJoCo and MJX), the
+    # contact cap grows by the boxes' 2 x 4 slots, and the eight soles keep theirs. The robot
+    # is lowered so its soles sit 8 mm in the ground and the boxes' bottoms 3 mm.
+    import dataclasses
+
+    import jax
+
+    from mjx_biped import env as E
+    from mjx_biped import sensing, terrain
+    from mjx_biped.config import EnvConfig, SimConfig
+
+    grid = terrain.build_grid("flat", 1, 1, 0)
+    for on in (False, True):
+        cfg = dataclasses.replace(EnvConfig(), sim=SimConfig(foot_box_collides=on))
+        m = E.build_model(cfg, grid)
+        boxes = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in R.FOOT_BODIES]
+        rb = R.resolve(m)
+        soles = np.asarray(rb.sole_geoms)
+        assert list(m.geom_contype[boxes]) == ([1, 1] if on else [0, 0])
+        assert m.numeric_data[0] == (40 if on else 32)
+        d = mujoco.MjData(m)
+        spawn = grid.spawn[0, 0][:2] + grid.tile_origin[0, 0][:2]
+        d.qpos[:3], d.qpos[3:7] = [spawn[0], spawn[1], 0.0], [1, 0, 0, 0]
+        mujoco.mj_kinematics(m, d)
+        d.qpos[2] = -((d.geom_xpos[soles, 2] - rb.sole_radius).min()) - 0.008
+        mujoco.mj_forward(m, d)
+        with_box = np.isin(d.contact.geom[: d.ncon], boxes).any(axis=1)
+        assert with_box.any() == on and (~with_box).sum() > 0
+        if on:  # MJX too: box contacts, and every sole still touching
+            dd = mjx.make_data(m).replace(qpos=jax.numpy.asarray(d.qpos))
+            dd = jax.jit(mjx.forward)(mjx.put_model(m), dd)
+            c = dd._impl.contact
+            touching = np.asarray(c.dist) < 0
+            assert (np.isin(np.asarray(c.geom), boxes).any(axis=1) & touching).sum() >= 2
+            assert np.asarray(sensing.sole_contacts(dd, jax.numpy.asarray(soles))).all()
