@@ -34,13 +34,15 @@ class SimConfig:
     ls_iterations: int = 8  # line-search iterations
     impl: str = "jax"  # MJX implementation ("jax"; "warp" where mujoco_warp is installed)
     model_dir: str = ""  # folder holding scene.xml/biped.xml; "" = the repo's models/mjcf
-    # The foot's box collides with the terrain as well as its four sole spheres: a flat sole
-    # that spans a slot narrower than the foot (d1's 4 cm between stones), where the spheres
-    # alone let a corner pair drop in and the foot pivot. Off by default: issue 2's robot
-    # collides with the four spheres only, and so do all the committed policies. Its bottom
-    # sits 5 mm above the spheres', so on even ground they still carry the foot. Not in the
-    # paper.
-    foot_box_collides: bool = False
+    # Sole spheres per foot: 4 (the corners: issue 2's robot and every committed policy's) or
+    # 6 (a pair midway between heel and toe as well). With the corners alone a heel or toe
+    # pair drops into a slot narrower than the foot (d1's 4 cm between stones) and the foot
+    # pivots on the other, where a flat sole would span it; with a middle pair, any one pair
+    # over a slot leaves two to hold the sole level. Making the foot's box collide instead
+    # would cost far more: MJX tests a geom against every heightfield cell under its
+    # bounding sphere, some 170 for the box against 2-3 for a sphere. The state's 8 contacts
+    # stay the corners'. Not in the paper.
+    sole_spheres: int = 4
 
     @property
     def control_dt(self) -> float:

@@ -25,8 +25,7 @@ from mujoco import mjx
 
 from mjx_biped import curriculum, gait, guide, paths, rewards, sensing, terrain
 from mjx_biped.config import EnvConfig, SimConfig, TerminationConfig
-from mjx_biped.robot import (FOOT_BODIES, SOLE_NAMES, TERRAIN_GEOM, TERRAIN_HFIELD, Robot,
-                             model_dir, resolve)
+from mjx_biped.robot import SIDES, TERRAIN_GEOM, TERRAIN_HFIELD, Robot, model_dir, resolve
 
 OBS_STATE = "state"
 OBS_DEPTH = "pixels/depth"  # Brax's vision PPO keeps "pixels/" keys out of normalisation
@@ -87,23 +86,26 @@ def _hfield_layout(spec: mujoco.MjSpec, grid: terrain.TerrainGrid) -> np.ndarray
     return elevation
 
 
-# Contacts MJX's heightfield colliders emit per geom pair (hfield_sphere and hfield_convex
-# alike); scene.xml's max_contact_points (32) is the eight soles' share.
+# Contacts MJX's heightfield collider emits per sphere; scene.xml's max_contact_points (32)
+# is the eight corner soles' share.
 HFIELD_PAIR_CONTACTS = 4
 
 
-def _foot_boxes_collide(spec: mujoco.MjSpec) -> None:
-    """sim.foot_box_collides: each foot's box meets the terrain as its sole spheres do (same
-    contact dimension and friction), and MJX's contact cap grows by the boxes' share, so
-    that they do not starve the spheres of slots. The state's eight contacts stay the
-    spheres' (sensing.sole_contacts matches by geom id)."""
-    sole = spec.geom(SOLE_NAMES[0])
-    for name in FOOT_BODIES:  # each foot's box geom carries its body's name
-        box = spec.geom(name)
-        box.contype, box.conaffinity, box.condim = sole.contype, 0, sole.condim
-        box.friction = sole.friction
+def _add_mid_soles(spec: mujoco.MjSpec) -> None:
+    """sim.sole_spheres=6: a sphere of the sole class midway between each heel and toe
+    sphere, on both edges of both feet (named <side>_sole_mid_<edge>), and MJX's contact cap
+    grown by their share. Not in SOLE_NAMES, so not in the state's contacts."""
+    default = spec.find_default("sole")
+    for side in SIDES:
+        foot = spec.body(f"{side}_foot")
+        for edge in ("left", "right"):
+            front = spec.geom(f"{side}_sole_front_{edge}").pos
+            back = spec.geom(f"{side}_sole_back_{edge}").pos
+            mid = foot.add_geom(default)
+            mid.name = f"{side}_sole_mid_{edge}"
+            mid.pos = (front + back) / 2
     cap = spec.numeric("max_contact_points")
-    cap.data = [cap.data[0] + HFIELD_PAIR_CONTACTS * len(FOOT_BODIES)]
+    cap.data = [cap.data[0] + HFIELD_PAIR_CONTACTS * 2 * len(SIDES)]
 
 
 def build_model(cfg: EnvConfig, grid: terrain.TerrainGrid,
@@ -118,8 +120,8 @@ def build_model(cfg: EnvConfig, grid: terrain.TerrainGrid,
     spec.option.timestep = cfg.sim.timestep
     spec.option.iterations = cfg.sim.solver_iterations
     spec.option.ls_iterations = cfg.sim.ls_iterations
-    if cfg.sim.foot_box_collides:
-        _foot_boxes_collide(spec)
+    if cfg.sim.sole_spheres == 6:
+        _add_mid_soles(spec)
     if edit is not None:
         edit(spec)
     model = spec.compile()
@@ -506,6 +508,7 @@ class BipedEnv(Env):
         return self.mj_model, d
 
 
+SOLE_SPHERES = (4, 6)  # SimConfig.sole_spheres: the corners, or a middle pair as well
 _IMPLS = ("jax", "warp")  # mjx.put_model's implementations that run batched under jax.vmap
 MAX_SPAWN_HEIGHT = 0.5  # m: a drop from higher is a fall before the first step
 HEIGHT_FROM = ("walkway", "terrain")  # EnvConfig.height_from
@@ -521,6 +524,9 @@ def check_sim(cfg: SimConfig) -> None:
             problems.append(f"sim.{key} must be >= 1, got {getattr(cfg, key)}")
     if cfg.impl not in _IMPLS:
         problems.append(f"sim.impl must be one of {', '.join(_IMPLS)}, got {cfg.impl!r}")
+    if cfg.sole_spheres not in SOLE_SPHERES:
+        problems.append(f"sim.sole_spheres must be one of {', '.join(map(str, SOLE_SPHERES))}, "
+                        f"got {cfg.sole_spheres}")
     if problems:
         raise ValueError("; ".join(problems))
 

@@ -162,39 +162,66 @@ def test_foot_geoms_are_each_foots_box_and_soles(scene: mujoco.MjModel) -> None:
         assert set(soles.tolist()) <= set(ids.tolist())
 
 
-def test_foot_box_collides_only_when_asked() -> None:
-    # sim.foot_box_collides: each foot's box meets the terrain too (MuJoCo and MJX), the
-    # contact cap grows by the boxes' 2 x 4 slots, and the eight soles keep theirs. The robot
-    # is lowered so its soles sit 8 mm in the ground and the boxes' bottoms 3 mm.
+def _lowered_into_flat_ground(sim) -> tuple[mujoco.MjModel, mujoco.MjData]:
+    """The env's compiled model under `sim`, the robot lowered until its corner soles sit
+    8 mm in flat ground, forward-run in MuJoCo."""
     import dataclasses
 
-    import jax
-
     from mjx_biped import env as E
-    from mjx_biped import sensing, terrain
-    from mjx_biped.config import EnvConfig, SimConfig
+    from mjx_biped import terrain
+    from mjx_biped.config import EnvConfig
 
     grid = terrain.build_grid("flat", 1, 1, 0)
-    for on in (False, True):
-        cfg = dataclasses.replace(EnvConfig(), sim=SimConfig(foot_box_collides=on))
-        m = E.build_model(cfg, grid)
-        boxes = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n) for n in R.FOOT_BODIES]
-        rb = R.resolve(m)
-        soles = np.asarray(rb.sole_geoms)
-        assert list(m.geom_contype[boxes]) == ([1, 1] if on else [0, 0])
-        assert m.numeric_data[0] == (40 if on else 32)
-        d = mujoco.MjData(m)
-        spawn = grid.spawn[0, 0][:2] + grid.tile_origin[0, 0][:2]
-        d.qpos[:3], d.qpos[3:7] = [spawn[0], spawn[1], 0.0], [1, 0, 0, 0]
-        mujoco.mj_kinematics(m, d)
-        d.qpos[2] = -((d.geom_xpos[soles, 2] - rb.sole_radius).min()) - 0.008
-        mujoco.mj_forward(m, d)
-        with_box = np.isin(d.contact.geom[: d.ncon], boxes).any(axis=1)
-        assert with_box.any() == on and (~with_box).sum() > 0
-        if on:  # MJX too: box contacts, and every sole still touching
-            dd = mjx.make_data(m).replace(qpos=jax.numpy.asarray(d.qpos))
-            dd = jax.jit(mjx.forward)(mjx.put_model(m), dd)
-            c = dd._impl.contact
-            touching = np.asarray(c.dist) < 0
-            assert (np.isin(np.asarray(c.geom), boxes).any(axis=1) & touching).sum() >= 2
-            assert np.asarray(sensing.sole_contacts(dd, jax.numpy.asarray(soles))).all()
+    m = E.build_model(dataclasses.replace(EnvConfig(), sim=sim), grid)
+    rb = R.resolve(m)
+    soles = np.asarray(rb.sole_geoms)
+    d = mujoco.MjData(m)
+    spawn = grid.spawn[0, 0][:2] + grid.tile_origin[0, 0][:2]
+    d.qpos[:3], d.qpos[3:7] = [spawn[0], spawn[1], 0.0], [1, 0, 0, 0]
+    mujoco.mj_kinematics(m, d)
+    d.qpos[2] = -((d.geom_xpos[soles, 2] - rb.sole_radius).min()) - 0.008
+    mujoco.mj_forward(m, d)
+    return m, d
+
+
+def _mjx_touching(m: mujoco.MjModel, d: mujoco.MjData, geoms: list[int]) -> tuple[int, bool]:
+    """MJX's contacts of `geoms` at d's pose, and whether all eight corner soles touch."""
+    import jax
+
+    from mjx_biped import sensing
+
+    dd = mjx.make_data(m).replace(qpos=jax.numpy.asarray(d.qpos))
+    dd = jax.jit(mjx.forward)(mjx.put_model(m), dd)
+    c = dd._impl.contact
+    touching = np.asarray(c.dist) < 0
+    n = int((np.isin(np.asarray(c.geom), geoms).any(axis=1) & touching).sum())
+    soles = jax.numpy.asarray(R.resolve(m).sole_geoms)
+    return n, bool(np.asarray(sensing.sole_contacts(dd, soles)).all())
+
+
+def test_six_sole_spheres_add_a_middle_pair() -> None:
+    # sim.sole_spheres=6: a sole-class sphere midway between heel and toe on each edge of
+    # each foot, colliding like the corners, massless, 4 x 4 more contact slots; the corner
+    # soles (the state's 8 contacts) are untouched and all still touch in MJX.
+    from mjx_biped.config import SimConfig
+    from mjx_biped.env import check_sim
+
+    base, _ = _lowered_into_flat_ground(SimConfig())
+    m, d = _lowered_into_flat_ground(SimConfig(sole_spheres=6))
+    mids = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{s}_sole_mid_{e}")
+            for s in R.SIDES for e in ("left", "right")]
+    assert min(mids) >= 0 and m.ngeom == base.ngeom + 4
+    assert m.body_subtreemass[0] == pytest.approx(base.body_subtreemass[0])
+    assert m.numeric_data[0] == 48
+    for g in mids:
+        side, edge = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g).split("_sole_mid_")
+        front, back = (m.geom(f"{side}_sole_{c}_{edge}").pos for c in ("front", "back"))
+        np.testing.assert_allclose(m.geom_pos[g], (front + back) / 2)
+        assert m.geom_contype[g] == 1 and m.geom_size[g][0] == pytest.approx(0.02)
+    corners = R.resolve(m).sole_geoms  # by name: the ids after the right foot's moved on
+    assert len(corners) == 8 and not np.isin(corners, mids).any()
+    assert np.isin(d.contact.geom[: d.ncon], mids).any()
+    n, all_soles = _mjx_touching(m, d, mids)
+    assert n >= 4 and all_soles
+    with pytest.raises(ValueError, match="sim.sole_spheres must be one of 4, 6, got 5"):
+        check_sim(SimConfig(sole_spheres=5))
