@@ -3,9 +3,10 @@
 # JAX reads JAX_COMPILATION_CACHE_DIR itself and skips XLA's compile of any program it has
 # there for this card type and jax build (the key holds both, so an H100's entries are
 # misses on an H200, not errors). A fresh device machine starts bare (a warm one keeps its
-# /tmp between calls), so the cache travels: a .tgz carried in as JAX_CACHE_IN (say .snap/jaxcache.tgz, the last call's) is
-# unpacked first, and jax_cache_out packs the grown cache to $OUT/jaxcache.tgz, its newest
-# entries only where the whole would not fit what a call returns (16 MiB a file).
+# /tmp between calls), so the cache travels: a .tgz carried in as JAX_CACHE_IN (say
+# .snap/jaxcache.tgz, the last call's) is unpacked first, and jax_cache_out packs the grown
+# cache to $OUT/jaxcache.tgz, its newest entries only where the whole would not fit what a
+# call returns (16 MiB a file).
 #
 #   . "$(dirname "$0")/jax_cache.sh"; jax_cache_in; ...; jax_cache_out
 #

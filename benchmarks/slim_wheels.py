@@ -3,7 +3,8 @@
 A device call carries the checkout's files (tracked, and untracked but not ignored) and
 its `carry` paths, 64 MiB in all. With the committed policies (28.6 MB of tracked files on
 2026-12-24) and the wheels as fetched (35.4 MB) a call had 3 MiB to spare: too little for
-XLA's compile cache (7-15 MB) or a few more committed policies. Most of the wheels' bytes are parts a training call never imports:
+XLA's compile cache (7-15 MB) or a few more committed policies. Most of the wheels' bytes
+are parts a training call never imports:
 
 - mujoco/experimental/: MuJoCo Studio, a desktop viewer app with its web assets and
   Dear ImGui bindings (15.8 MB packed in mujoco 3.17.0); `import mujoco` does not load it;

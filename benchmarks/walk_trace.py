@@ -27,7 +27,10 @@ from mjx_biped import evaluation, terrain  # noqa: E402
 
 
 def quat_to_rpy(quat: np.ndarray) -> np.ndarray:
-    """(..., 4) MuJoCo quaternions (w, x, y, z) -> (..., 3) roll, pitch, yaw in degrees."""
+    """(..., 4) MuJoCo quaternions (w, x, y, z) -> (..., 3) roll, pitch, yaw in degrees.
+
+    The host-side, float64 twin of `sensing.quat_to_rpy` (the same ZYX angles), for recorded
+    poses: that one runs in float32 on single quaternions inside the jitted step."""
     w, x, y, z = np.moveaxis(np.asarray(quat, np.float64), -1, 0)
     roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
     pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
@@ -92,6 +95,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_intermixed_args(argv)
     if args.points < 2:
         parser.error(f"--points must be >= 2, got {args.points}")
+    if args.json and not pathlib.Path(args.json).absolute().parent.is_dir():
+        parser.error(f"--json: folder {pathlib.Path(args.json).absolute().parent} does not exist")
     for name, value in args.terrain_constant:
         setattr(terrain, name, value)
     try:

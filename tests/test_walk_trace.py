@@ -69,3 +69,11 @@ def test_bad_input_is_a_usage_error(tmp_path, args, words, as_script, capsys) ->
     out = tmp_path / "x.json"
     assert_benchmark_usage_error("walk_trace.py", args + ["--json", str(out)], words,
                                  [out], None if as_script else capsys)
+
+
+def test_a_json_in_a_missing_folder_is_refused_first(capsys) -> None:
+    # Before the policy loads and the trials run, not after, when the write would fail.
+    with pytest.raises(SystemExit) as e:
+        walk_trace.main([POLICY, "--json", "/nonexistent/dir/x.json"])
+    assert e.value.code == 2
+    assert "--json: folder /nonexistent/dir does not exist" in capsys.readouterr().err
