@@ -93,6 +93,14 @@ class RewardWeights:
     step_w: float = 0.10
     step_c: float = 20.0  # per m^2 of left/right step-length difference
     act_w: float = -0.002  # per unit action^2 (actions in [-1, 1])
+    # Not in the paper (0 = off, its six terms): holding the path's line, the base's lateral
+    # offset from the centreline and its yaw against the path heading. The paper leaves the
+    # line to stage 2's gantry, whose lateral spring and yaw hold the policy never sees; the
+    # steps policies lean on them and, unguided, walk off a solid corridor 3-9 m in (RESULTS.md,
+    # "why the steps policies fall on solid ground too"). A weight here pays the policy for
+    # the line itself. c = 10: 0.1 m off or 0.1 rad keeps 90% of it, 0.3 m or 0.3 rad 41%.
+    line_w: float = 0.0
+    line_c: float = 10.0  # per m^2 of lateral offset + rad^2 of yaw error
 
 
 @dataclass(frozen=True)

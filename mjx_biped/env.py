@@ -385,7 +385,7 @@ class BipedEnv(Env):
             joint_pos=data.qpos[r.joint_qpos], target_pos=self.trajectory[gait_state.index],
             joint_vel=data.qvel[r.joint_qvel], height_error=height - self.nominal_height,
             roll=rpy[0], pitch=rpy[1], landed=landed, step_lengths=gait_state.last_step,
-            action=action)
+            action=action, lateral=lateral, yaw_error=paths.wrap_angle(rpy[2] - heading))
         reward, terms = rewards.compute(inputs, cfg.rewards)
 
         t = cfg.termination

@@ -1,7 +1,8 @@
 """The reward r = goal + pos + vel + base + step + act: one pure function per term.
 
 Each term but act is w * exp(-c * e) for its error e; act is w_act * sum(a^2) with w_act < 0.
-Weights and sharpness live in `RewardWeights` (config.py), one set for every terrain.
+Weights and sharpness live in `RewardWeights` (config.py), one set for every terrain. A
+seventh term, line (the path's line held), is not in the paper and is off (w = 0) by default.
 Rewards read the quantities in `RewardInputs`; they never write state.
 """
 
@@ -33,6 +34,8 @@ class RewardInputs:
     landed: jax.Array  # bool, a swing foot touched down this step
     step_lengths: jax.Array  # (2,) m, last right and left step lengths
     action: jax.Array  # (12,) policy output in [-1, 1]
+    lateral: jax.Array  # m, base offset from the path centreline (left +)
+    yaw_error: jax.Array  # rad, base yaw minus the path heading, wrapped to [-pi, pi)
 
 
 def _shaped(w: float, c: float, error: jax.Array) -> jax.Array:
@@ -74,6 +77,12 @@ def act(x: RewardInputs, w: RewardWeights) -> jax.Array:
     return w.act_w * jnp.sum(x.action**2)
 
 
+def line(x: RewardInputs, w: RewardWeights) -> jax.Array:
+    """Lateral offset from the path and yaw against its heading, both against zero (not in
+    the paper: w = 0 by default, so the reward is its six terms)."""
+    return _shaped(w.line_w, w.line_c, x.lateral**2 + x.yaw_error**2)
+
+
 def check_weights(w: RewardWeights) -> None:
     """Raise ValueError, naming the keys, for weights that are not finite, a negative
     sharpness (exp(-c e) would grow with the error) or a positive act weight (a reward for
@@ -98,6 +107,7 @@ REWARD_TERMS: dict[str, Callable[[RewardInputs, RewardWeights], jax.Array]] = {
     "base": base,
     "step": step,
     "act": act,
+    "line": line,
 }
 
 

@@ -1,16 +1,19 @@
-"""Reward terms: one per RewardWeights term, each w * exp(-c e) at its max on target; act <= 0."""
+"""Reward terms: one per RewardWeights term, each w * exp(-c e) at its max on target; act <= 0.
+line (not in the paper) is off by default: w = 0 leaves the reward its six terms."""
 
 from __future__ import annotations
 
 import dataclasses
 import itertools
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mjx_biped import rewards
-from mjx_biped.config import RewardWeights
+import mjx_biped
+from mjx_biped import rewards, terrain
+from mjx_biped.config import DepthConfig, EnvConfig, RewardWeights
 from mjx_biped.env import BipedEnv
 
 W = RewardWeights()
@@ -25,7 +28,8 @@ def on_target(**changes: object) -> rewards.RewardInputs:
         joint_pos=jnp.asarray(TARGET), target_pos=jnp.asarray(TARGET),
         joint_vel=jnp.zeros(12), height_error=jnp.float32(0.0), roll=jnp.float32(0.0),
         pitch=jnp.float32(0.0), landed=jnp.bool_(True),
-        step_lengths=jnp.array([0.5, 0.5], jnp.float32), action=jnp.zeros(12))
+        step_lengths=jnp.array([0.5, 0.5], jnp.float32), action=jnp.zeros(12),
+        lateral=jnp.float32(0.0), yaw_error=jnp.float32(0.0))
     return x.replace(**{k: jnp.asarray(v) for k, v in changes.items()})
 
 
@@ -40,7 +44,7 @@ def term_names_from_weights() -> set[str]:
 
 def test_registry_matches_weights_exactly() -> None:
     assert set(rewards.REWARD_TERMS) == term_names_from_weights()
-    assert set(rewards.REWARD_TERMS) == {"goal", "pos", "vel", "base", "step", "act"}
+    assert set(rewards.REWARD_TERMS) == {"goal", "pos", "vel", "base", "step", "act", "line"}
     fields = {f.name for f in dataclasses.fields(RewardWeights)}
     for name in rewards.REWARD_TERMS:
         assert f"{name}_w" in fields
@@ -55,6 +59,7 @@ def test_every_term_is_at_its_max_on_target() -> None:
     for name in ("goal", "pos", "vel", "base", "step"):
         assert float(terms[f"reward/{name}"]) == pytest.approx(getattr(W, f"{name}_w"), rel=1e-6)
     assert float(terms["reward/act"]) == 0.0
+    assert float(terms["reward/line"]) == 0.0  # off by default: the paper's six terms
     expected = W.goal_w + W.pos_w + W.vel_w + W.base_w + W.step_w
     assert float(total) == pytest.approx(expected, rel=1e-6)
     assert expected == pytest.approx(1.0)  # the documented weights make a maximal reward of 1
@@ -87,6 +92,24 @@ def test_away_from_target_is_the_exp_value(case: str) -> None:
     for other in ("goal", "pos", "vel", "base", "step"):
         if other != name:
             assert float(terms[f"reward/{other}"]) == pytest.approx(getattr(W, f"{other}_w"))
+
+
+def test_line_pays_for_holding_the_path_and_is_off_by_default() -> None:
+    w = dataclasses.replace(W, line_w=0.5, line_c=10.0)
+    assert float(rewards.line(on_target(), w)) == pytest.approx(0.5)
+    away = on_target(lateral=0.2, yaw_error=-0.3)
+    assert float(rewards.line(away, w)) == pytest.approx(0.5 * np.exp(-10.0 * 0.13), rel=1e-5)
+    # Symmetric: left or right of the line, turned either way.
+    assert float(rewards.line(on_target(lateral=-0.2, yaw_error=0.3), w)) == pytest.approx(
+        float(rewards.line(away, w)))
+    # The documented sharpness: 0.1 m off keeps 90%, 0.3 m 41% (config.RewardWeights).
+    assert float(rewards.line(on_target(lateral=0.1), w)) / 0.5 == pytest.approx(0.905, abs=1e-3)
+    assert float(rewards.line(on_target(yaw_error=0.3), w)) / 0.5 == pytest.approx(0.407, abs=1e-3)
+    # Default weights: nothing, however far off, and no other term sees the line.
+    assert W.line_w == 0.0
+    assert float(rewards.line(away, W)) == 0.0
+    total, terms = rewards.compute(away, W)
+    assert float(total) == pytest.approx(float(rewards.compute(on_target(), W)[0]))
 
 
 def test_terms_fall_off_monotonically() -> None:
@@ -143,9 +166,44 @@ def test_env_logs_every_term_and_sums_them(env, start, rollout) -> None:
         v = m[f"reward/{term}"]
         assert np.all(v > 0) and np.all(v <= getattr(W, f"{term}_w") + 1e-6)
     np.testing.assert_allclose(m["reward/act"], 0.0)  # zero action
+    np.testing.assert_allclose(m["reward/line"], 0.0)  # off by default
     # step is paid only on the steps where the swing foot landed (swing indicator flips).
     swing = np.concatenate([[start.info["env"].gait.swing_left], rec["swing_left"]]).astype(int)
     flips = np.flatnonzero(np.diff(swing) != 0)  # rows whose step saw a landing
     paid = np.flatnonzero(m["reward/step"] > 0)
     assert len(flips) >= 2
     np.testing.assert_array_equal(paid, flips)
+
+
+@pytest.fixture(scope="module")
+def line_env():
+    """A gaps env (its path straight down the corridor, heading 0) paying line_w = 0.5."""
+    cfg = EnvConfig(rewards=RewardWeights(line_w=0.5), depth=DepthConfig(enabled=False),
+                    spawn_lateral=0.0, spawn_yaw=0.0)
+    env = mjx_biped.make_env("gaps", cfg, n_levels=1, n_variants=1, layout="train", seed=0)
+    return env, jax.jit(env.reset)(jax.random.PRNGKey(0)), jax.jit(env.step)
+
+
+@pytest.mark.parametrize("offset, yaw", [(0.2, 0.3), (-0.15, -0.2)])
+def test_env_pays_line_from_its_offset_and_yaw(line_env, offset: float, yaw: float) -> None:
+    """The env feeds the term the base's signed offset from the centreline and its yaw
+    against the path heading, measured after the physics step."""
+    env, start, step = line_env
+    path = env.grid.path[0, 0, : env.grid.path_n[0, 0]]
+    qpos = np.array(start.pipeline_state.qpos)
+    qpos[1] += offset
+    qpos[3:7] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]  # yaw about z
+    s = start.replace(pipeline_state=start.pipeline_state.replace(qpos=jnp.asarray(qpos)))
+    after = step(s, jnp.zeros(12))
+    q = np.asarray(after.pipeline_state.qpos, np.float64)
+    _, lateral = terrain.path_progress(path, q[:2])
+    w, x, y, z = q[3:7]
+    base_yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    heading = np.arctan2(*(path[-1] - path[0])[::-1])
+    assert heading == pytest.approx(0.0, abs=1e-6)
+    # One control step (the gantry at full level holds yaw and line) moves the pose a little.
+    assert float(lateral) == pytest.approx(offset, abs=0.02)
+    assert base_yaw == pytest.approx(yaw, abs=0.03)
+    expected = 0.5 * np.exp(-10.0 * (float(lateral) ** 2 + (base_yaw - heading) ** 2))
+    assert float(after.metrics["reward/line"]) == pytest.approx(expected, rel=1e-3)
+    assert float(after.metrics["reward/line"]) < 0.5 * 0.6  # well off the line pays less
