@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import mjx_biped
-from mjx_biped import rewards, terrain
+from mjx_biped import rewards, sensing, terrain
 from mjx_biped.config import DepthConfig, EnvConfig, RewardWeights
 from mjx_biped.env import BipedEnv
 
@@ -197,8 +197,7 @@ def test_env_pays_line_from_its_offset_and_yaw(line_env, offset: float, yaw: flo
     after = step(s, jnp.zeros(12))
     q = np.asarray(after.pipeline_state.qpos, np.float64)
     _, lateral = terrain.path_progress(path, q[:2])
-    w, x, y, z = q[3:7]
-    base_yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    base_yaw = float(sensing.quat_to_rpy(jnp.asarray(q[3:7]))[2])
     heading = np.arctan2(*(path[-1] - path[0])[::-1])
     assert heading == pytest.approx(0.0, abs=1e-6)
     # One control step (the gantry at full level holds yaw and line) moves the pose a little.
