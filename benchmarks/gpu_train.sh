@@ -12,7 +12,12 @@
 #     init.levels=true env.curriculum.successes_to_advance=2 --timesteps 60000000 \
 #     ppo.num_envs=256 num_evals=30
 #   ... the next call, with RESULTS carried: bash benchmarks/gpu_train.sh --resume
+#   ... or on a fresh checkout, from the run as committed (no results folder carried):
+#   SEED_FROM=benchmarks/policies/steps_linerew_26M RESULTS=... RUN=... bash benchmarks/gpu_train.sh --resume
 #
+# SEED_FROM (a committed run folder: config.json and checkpoints/) is copied to
+# RESULTS/runs/RUN when that is missing, so a later session resumes a run from the
+# checkout alone; when RESULTS/runs/RUN exists (carried) it is left as it is.
 # Every word goes to train.py (which adds --run-dir, --no-progress and --time-budget).
 # Snapshots as gpu_experiment.sh's (snapshots.sh); JAX_CACHE_IN as there (jax_cache.sh).
 set -u
@@ -25,6 +30,13 @@ PACK=${PACK:-$OUT/$(basename "$RESULTS").tgz}
 run_dir=$RESULTS/runs/$RUN
 log=$RESULTS/train-$(echo "$RUN" | tr / -).log
 mkdir -p "$(dirname "$run_dir")"
+if [ -n "${SEED_FROM:-}" ] && [ ! -e "$run_dir" ]; then
+  if [ ! -f "$SEED_FROM/config.json" ] || [ ! -d "$SEED_FROM/checkpoints" ]; then
+    echo "SEED_FROM=$SEED_FROM is not a run folder (it needs config.json and checkpoints/)" >&2
+    exit 2
+  fi
+  cp -r "$SEED_FROM" "$run_dir" && echo "seeded $run_dir from $SEED_FROM" >> "$log"
+fi
 . "$(dirname "$0")/jax_cache.sh"
 jax_cache_in
 { nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv 2>&1

@@ -212,6 +212,32 @@ def test_train_call_resumes(fake_bin: dict[str, str], tmp_path: pathlib.Path) ->
     assert args.time_budget == 480
 
 
+def test_train_call_resumes_a_committed_run_without_its_results_folder(
+        fake_bin: dict[str, str], tmp_path: pathlib.Path) -> None:
+    # A later session's checkout has the run under benchmarks/policies, not its results
+    # folder: SEED_FROM copies it into place once, and a carried folder is never replaced.
+    committed = tmp_path / "policy"
+    (committed / "checkpoints/000000002000").mkdir(parents=True)
+    (committed / "config.json").write_text("{}")
+    calls = _run("gpu_train.sh", fake_bin, ["--resume"], tmp_path, RESULTS="results-fork",
+                 RUN="steps/streak2-s0", BUDGET="480", SEED_FROM=str(committed))
+    run = tmp_path / "results-fork/runs/steps/streak2-s0"
+    assert (run / "config.json").exists() and (run / "checkpoints/000000002000").is_dir()
+    assert training.build_parser().parse_intermixed_args(calls[0][1:]).resume
+    (run / "config.json").write_text('{"carried": true}')
+    _run("gpu_train.sh", fake_bin, ["--resume"], tmp_path, RESULTS="results-fork",
+         RUN="steps/streak2-s0", BUDGET="480", SEED_FROM=str(committed))
+    assert (run / "config.json").read_text() == '{"carried": true}'
+    # Not a run folder: a one-line error and exit 2, before any training.
+    shutil.copytree(REPO / "benchmarks", tmp_path / "benchmarks", dirs_exist_ok=True)
+    proc = subprocess.run(["bash", "benchmarks/gpu_train.sh", "--resume"], cwd=tmp_path,
+                          capture_output=True, text=True, timeout=60,
+                          env={**fake_bin, "RESULTS": "results-new", "RUN": "steps/x-s0",
+                               "SEED_FROM": str(tmp_path / "nothing")})
+    assert proc.returncode == 2 and "not a run folder" in proc.stderr
+    assert proc.stderr.count("\n") == 1
+
+
 def test_an_experiment_call_killed_at_its_limit_returns_its_last_checkpoint(
         fake_bin: dict[str, str], tmp_path: pathlib.Path) -> None:
     # The device tool kills a call at its limit (which the machine's start-up can bring
