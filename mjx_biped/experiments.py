@@ -275,14 +275,18 @@ def _setting(cfg: Any, key: str) -> Any:
 
 
 def config_conflicts(layout: Layout, kind: str, preset: str, seed: int, camera: str,
-                     overrides: list[str], num_envs: int | None) -> list[str]:
+                     overrides: list[str], num_envs: int | None,
+                     timesteps: int | None = None) -> list[str]:
     """The settings (dotted keys) in which an existing run differs from what this call asks.
 
     An existing run is resumed with its saved config, so overrides for it would be ignored
     without a word; the caller refuses instead. Empty when the run does not exist or agrees.
     A run whose saved camera is not its name's (a blind run kept under a depth run's name,
     as results folders before the camera was in the name have them) always conflicts.
+    A total (`timesteps`, or ppo.num_timesteps=N) below the run's own raises UsageError:
+    a resume only extends a run (`training.extend_run`).
     """
+    from mjx_biped import config as config_lib
     from mjx_biped import training
 
     run_dir = layout.run(kind, preset, seed, camera)
@@ -295,6 +299,11 @@ def config_conflicts(layout: Layout, kind: str, preset: str, seed: int, camera: 
         raise training.UsageError(f"cannot resume: {e}") from None
     if camera_of(saved) != camera:
         return ["env.depth.enabled"]
+    length = [w for w in overrides if w.split("=", 1)[0].strip() == "ppo.num_timesteps"]
+    if length:
+        timesteps = config_lib.with_overrides(saved, length).ppo.num_timesteps
+    if timesteps is not None:
+        training.extend_run(saved, timesteps)
     if not (overrides or num_envs is not None):
         return []
     asked = training.resolve_config(kind, overrides, num_envs, None, seed, preset)
@@ -328,7 +337,10 @@ def train_run(layout: Layout, kind: str, preset: str, seed: int, camera: str,
         # run's for everything else (config_conflicts has refused any other difference).
         per_call = per_call_overrides(overrides)
         if per_call:
-            cfg = config_lib.with_overrides(cfg, per_call)
+            asked = config_lib.with_overrides(cfg, per_call)
+            # ppo.num_timesteps=N as --timesteps N: it may extend the run, not shorten it.
+            training.extend_run(cfg, asked.ppo.num_timesteps)
+            cfg = asked
             training.validate(cfg)
         if checkpoint["step"] >= cfg.ppo.num_timesteps:
             say(f"{run_dir}: complete at {checkpoint['step']:,} steps")
@@ -914,7 +926,7 @@ def main(argv: list[str] | None = None) -> int:
                                                                         overrides, args)
                     try:
                         differ = config_conflicts(layout, kind, preset, seed, cam, overrides,
-                                                  args.num_envs)
+                                                  args.num_envs, args.timesteps)
                     except training.UsageError as e:
                         parser.error(str(e))
                     if differ == ["env.depth.enabled"]:

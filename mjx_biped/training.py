@@ -882,6 +882,20 @@ def _initial_levels(cfg: TrainConfig, n: int) -> dict[str, np.ndarray]:
             for f in dataclasses.fields(curriculum.Levels)}
 
 
+def extend_run(saved: TrainConfig, timesteps: int) -> TrainConfig:
+    """The saved config of a resumed run with its total set to `timesteps`, at least its own.
+
+    A resume continues toward max(the saved total, `timesteps`) (`_resume_plan`), so a
+    smaller total would be written to config.json while the run trained on to the old one:
+    refused instead. A call is ended sooner with --time-budget, a run with --stop-at.
+    """
+    if timesteps < saved.ppo.num_timesteps:
+        raise UsageError(f"--timesteps {timesteps:,} is below this run's total of "
+                         f"{saved.ppo.num_timesteps:,}: a resume can only extend a run "
+                         "(--time-budget ends a call sooner)")
+    return dataclasses.replace(saved, ppo=dataclasses.replace(saved.ppo, num_timesteps=timesteps))
+
+
 def prepare_run(run_dir: pathlib.Path, cfg: TrainConfig | None, resume: bool,
                 timesteps: int | None = None, devices: int | None = None
                 ) -> tuple[TrainConfig, dict | None]:
@@ -902,12 +916,11 @@ def prepare_run(run_dir: pathlib.Path, cfg: TrainConfig | None, resume: bool,
         raise UsageError(f"nothing to resume: {run_dir} does not exist")
     try:
         saved = load_config(RunDir(run_dir).config, legacy=True)
+        if timesteps is not None:  # before the checkpoint's read: a wrong total is cheap to say
+            saved = extend_run(saved, timesteps)
         raw, levels, meta = read_checkpoint(run_dir)
     except CheckpointError as e:
         raise UsageError(f"cannot resume: {e}") from None
-    if timesteps is not None:
-        saved = dataclasses.replace(saved, ppo=dataclasses.replace(saved.ppo,
-                                                                   num_timesteps=timesteps))
     if devices is not None:
         saved = dataclasses.replace(saved, devices=devices)
     if jax.process_count() > 1:  # a per-call limit of an earlier single-process call

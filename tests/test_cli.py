@@ -65,6 +65,9 @@ TRAIN_CASES = [
     (["--resume", "--run-dir", "{existing}"], ["no finished checkpoint"]),
     (["--resume", "--run-dir", "{corrupt}"], ["cannot read checkpoint"]),
     (["--resume", "--run-dir", "{existing}", "--num-envs", "8"], ["--num-envs", "config.json"]),
+    # A smaller total would be saved while the run trained on to its old one: refused.
+    (["--resume", "--run-dir", "{existing}", "--timesteps", "1000"],
+     ["--timesteps 1,000", "below", "only extend", "--time-budget"]),
     (["--num-envs", "8"], ["--terrain is required", "flat"]),
     (["--terrain", "flat", "--time-budget", "0"], ["--time-budget", "> 0"]),
     (["--terrain", "flat", "time_budget_s=-1"], ["time_budget_s", ">= 0"]),

@@ -304,9 +304,14 @@ def test_an_existing_run_with_other_settings_is_refused(tmp_path: pathlib.Path, 
                                         ["env.depth.enabled=false"], 64) == []
     assert experiments.config_conflicts(layout, "flat", "full", 0, "blind", ["ppo.cnn.pool=none"],
                                         128) == ["ppo.cnn.pool", "ppo.num_envs"]
-    # per-call settings may change on a resume
+    # per-call settings may change on a resume; the total only upward
     assert experiments.config_conflicts(layout, "flat", "full", 0, "blind", ["time_budget_s=5"],
                                         None) == []
+    assert experiments.config_conflicts(layout, "flat", "full", 0, "blind", [], None,
+                                        2 * cfg.ppo.num_timesteps) == []
+    for words, steps in (([], 1000), (["ppo.num_timesteps=1000"], None)):
+        with pytest.raises(training.UsageError, match="below this run's total"):
+            experiments.config_conflicts(layout, "flat", "full", 0, "blind", words, None, steps)
     with pytest.raises(SystemExit) as info:
         experiments.main(["main", "--terrain", "flat", "--results", str(tmp_path / "r"),
                           "ppo.num_envs=128"])
