@@ -235,6 +235,7 @@ def test_train_call_resumes_a_committed_run_without_its_results_folder(
                           env={**fake_bin, "RESULTS": "results-new", "RUN": "steps/x-s0",
                                "SEED_FROM": str(tmp_path / "nothing")})
     assert proc.returncode == 2 and "not a run folder" in proc.stderr
+    assert not (tmp_path / "results-new").exists()  # nothing written
     assert proc.stderr.count("\n") == 1
 
 
