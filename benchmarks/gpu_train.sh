@@ -29,16 +29,16 @@ TRIALS=${TRIALS:-128}
 PACK=${PACK:-$OUT/$(basename "$RESULTS").tgz}
 run_dir=$RESULTS/runs/$RUN
 log=$RESULTS/train-$(echo "$RUN" | tr / -).log
-seed=0
+seed_run=0  # 1: copy SEED_FROM into place, once the folders exist
 if [ -n "${SEED_FROM:-}" ] && [ ! -e "$run_dir" ]; then  # checked before anything is written
   if [ ! -f "$SEED_FROM/config.json" ] || [ ! -d "$SEED_FROM/checkpoints" ]; then
     echo "SEED_FROM=$SEED_FROM is not a run folder (it needs config.json and checkpoints/)" >&2
     exit 2
   fi
-  seed=1
+  seed_run=1
 fi
 mkdir -p "$(dirname "$run_dir")"
-if [ "$seed" = 1 ]; then
+if [ "$seed_run" = 1 ]; then
   cp -r "$SEED_FROM" "$run_dir" && echo "seeded $run_dir from $SEED_FROM" >> "$log"
 fi
 . "$(dirname "$0")/jax_cache.sh"
