@@ -13,7 +13,7 @@
 #     ppo.num_envs=256 num_evals=30
 #   ... the next call, with RESULTS carried: bash benchmarks/gpu_train.sh --resume
 #   ... or on a fresh checkout, from the run as committed (no results folder carried):
-#   SEED_FROM=benchmarks/policies/steps_linerew_26M RESULTS=... RUN=... bash benchmarks/gpu_train.sh --resume
+#   SEED_FROM=benchmarks/policies/steps_linerew_36M RESULTS=... RUN=... bash benchmarks/gpu_train.sh --resume
 #
 # SEED_FROM (a committed run folder: config.json and checkpoints/) is copied to
 # RESULTS/runs/RUN when that is missing, so a later session resumes a run from the
