@@ -1117,13 +1117,22 @@ def over_budget(elapsed_s: float, next_epoch_s: float, budget_s: float) -> bool:
     return budget_s > 0 and elapsed_s + next_epoch_s > budget_s
 
 
-def _check_init_fits(init: dict, obs_size: dict, action_size: int, take_value: bool) -> dict:
+def _check_init_fits(init: dict, obs_size: dict, action_size: int, take_value: bool,
+                     path_obs_size: int = 0) -> dict:
     """The init unchanged if the env's observations and actions are those the checkpoint's
     networks were trained on (the parameter shapes were checked by prepare_init), else a
     UsageError; but a checkpoint without the critic's levels (env.critic_levels) fits a run
     with them that takes a fresh value network (init.value=false): its normaliser is widened
-    to the privileged state (`_widen_normaliser`)."""
+    to the privileged state (`_widen_normaliser`); and a checkpoint without the path command
+    fits a run that adds it (`path_obs_size` numbers, env.path_obs.lookahead): the networks
+    take it in with zero weights (`_add_path_command`)."""
     theirs = {k: tuple(v) for k, v in init["meta"]["observation_size"].items()}
+    added = _path_command_added(theirs, obs_size, init["meta"], path_obs_size)
+    if added and int(init["meta"]["action_size"]) == action_size:
+        return dict(init, params=_add_path_command(init["params"], added),
+                    widened=f"state {theirs[networks.STATE_KEY][-1]} -> "
+                            f"{obs_size[networks.STATE_KEY][-1]}: the path command's "
+                            f"{added} numbers enter with zero weights (mean 0, std 1)")
     key = networks.PRIVILEGED_KEY
     if (key in obs_size and key not in theirs and int(init["meta"]["action_size"]) == action_size
             and {k: v for k, v in obs_size.items() if k != key} == theirs):
@@ -1143,6 +1152,52 @@ def _check_init_fits(init: dict, obs_size: dict, action_size: int, take_value: b
             f"({action_size})" + (f"; changed from the source run: {', '.join(env)}" if env
                                  else ""))
     return init
+
+
+def _path_command_added(theirs: dict, ours: dict, meta: dict, path_obs_size: int) -> int:
+    """How many path-command numbers this run's state adds to a checkpoint's that had none
+    (0 when that is not the only difference): the command follows the 51 numbers
+    (env._observation), so it is the state's tail and nothing before it moves."""
+    source = meta.get("config", {}).get("env", {}).get("path_obs", {}).get("lookahead", ())
+    k = networks.STATE_KEY
+    if (not path_obs_size or source or networks.PRIVILEGED_KEY in ours
+            or set(theirs) != set(ours) or k not in ours
+            or any(theirs[n] != ours[n] for n in ours if n != k)):
+        return 0
+    return path_obs_size if ours[k][-1] == theirs[k][-1] + path_obs_size else 0
+
+
+def _add_path_command(params: tuple, added: int) -> tuple:
+    """A checkpoint's (normaliser, policy, value) for a state with `added` numbers appended.
+
+    Brax's networks (MLP and vision alike) feed the normalised state into their first
+    layer after any CNN features, so the state's tail is that kernel's last rows: zero
+    rows there leave both networks' outputs exactly those of the checkpoint, and the
+    gradient teaches them the command from the first update. The normaliser's new entries
+    start at mean 0 and std 1 (the command in metres, a scale of order one) with their
+    summed variance at the checkpoint's count, so Brax's cumulative update keeps std near 1
+    and moves the statistics only as fast as its count lets new data weigh."""
+    norm, policy, value = params
+    k = networks.STATE_KEY
+    count = norm.count
+    count = (float(np.asarray(count.hi)) * 2.0 ** 32 + float(np.asarray(count.lo))
+             if hasattr(count, "hi") else float(np.asarray(count)))
+
+    def tail(tree: dict, fill: float) -> dict:
+        x = jnp.asarray(tree[k])
+        return {**tree, k: jnp.concatenate([x, jnp.full((added,), fill, x.dtype)])}
+
+    norm = norm.replace(mean=tail(norm.mean, 0.0), std=tail(norm.std, 1.0),
+                        summed_variance=tail(norm.summed_variance, count))
+
+    def first_layer(path: tuple, x: Any) -> Any:
+        names = [getattr(p, "key", None) for p in path]
+        if names[-2:] == ["hidden_0", "kernel"] and names[-3] in ("params", "MLP_0"):
+            return jnp.concatenate([x, jnp.zeros((added,) + x.shape[1:], x.dtype)])
+        return x
+
+    pad = functools.partial(jax.tree_util.tree_map_with_path, first_layer)
+    return norm, pad(policy), pad(value)
 
 
 def _widen_normaliser(norm: Any, width: int) -> Any:
@@ -1196,7 +1251,7 @@ class _Run:
         self.obs_size = {k: tuple(v) for k, v in self.env.observation_size.items()}
         if self.init is not None:  # before anything is written
             self.init = _check_init_fits(self.init, self.obs_size, self.env.action_size,
-                                         cfg.init.value)
+                                         cfg.init.value, cfg.env.path_obs.size)
         self.pool = ThreadPoolExecutor(max_workers=1)
         self.progress = Progress(self.plan.total, self.offset, cfg.env.terrain.kind,
                                  enabled=show_progress and self.lead)
@@ -1370,7 +1425,7 @@ class _Run:
                   "levels": i.levels, "value": i.value, "taken_digest": taken,
                   "equal": taken == params_digest(tuple(source["params"][:n])),
                   "changes": source["changes"]}
-        if "widened" in source:  # the checkpoint's normaliser, widened for the critic
+        if "widened" in source:  # the checkpoint's, widened for the critic or path command
             record["widened"] = source["widened"]
         _write_atomic(self.run.init, (json.dumps(record, indent=2) + "\n").encode())
 

@@ -852,6 +852,62 @@ def test_init_from_widens_the_normaliser_for_a_fresh_critic(
     assert shapes(norm) == shapes(fresh)
 
 
+def test_init_from_adds_the_path_command_with_zero_weights(
+        run: dict, tmp_path: pathlib.Path, brax_kwargs: list[dict]) -> None:
+    """A checkpoint whose state had no path command (the depth runs' 51 numbers), into a run
+    with env.path_obs.lookahead: Brax gets networks one that act exactly as the checkpoint's
+    (policy and value, on any command), with the command's normaliser entries at mean 0 and
+    std 1; init records the widening. Taking the command away is still refused (above)."""
+    run_cfg = training.load_config(run["dir"] / "config.json")
+    assert run_cfg.env.path_obs.size == 6  # the CPU profile's command, which the fork adds
+    src_cfg = dataclasses.replace(run_cfg, env=dataclasses.replace(
+        run_cfg.env, path_obs=dataclasses.replace(run_cfg.env.path_obs, lookahead=())))
+    k = networks.STATE_KEY
+    norm, policy, value = training._params_template(src_cfg, {k: (51,)}, 12)
+    keys = iter(jax.random.split(jax.random.PRNGKey(5), 64))
+    policy, value = (jax.tree_util.tree_map(
+        lambda x: jax.random.normal(next(keys), x.shape, x.dtype) * 0.3, t) for t in (policy, value))
+    norm = norm.replace(count=norm.count + 1000,
+                        mean={k: jax.random.normal(next(keys), (51,))},
+                        std={k: 0.5 + jax.random.uniform(next(keys), (51,))},
+                        summed_variance={k: jnp.full((51,), 250.0)})
+    params = (norm, policy, value)
+    _, levels, meta = training.read_checkpoint(run["dir"])
+    manager = training._manager(tmp_path / "source" / "checkpoints")
+    training.save_checkpoint(manager, 9, params, levels, dict(
+        meta, step=9, config=config_lib.to_dict(src_cfg), observation_size={k: [51]},
+        params_digest=training.params_digest(params)))
+    manager.close()
+
+    cfg, init = training.prepare_init(_init_cfg(tmp_path / "source"))
+    assert init["changes"]["env.path_obs.lookahead"] == [[], [0.0, 0.5, 1.0]]
+    with pytest.raises(_Captured):
+        training.train(cfg, tmp_path / "fork", init=init)
+    got = brax_kwargs[-1]["restore_params"]
+    fresh = training._params_template(cfg, {k: (57,)}, 12)
+    shapes = lambda t: jax.tree_util.tree_map(np.shape, t)  # noqa: E731
+    assert shapes(got) == shapes(fresh)
+    np.testing.assert_array_equal(np.asarray(got[0].mean[k][51:]), np.zeros(6))
+    np.testing.assert_array_equal(np.asarray(got[0].std[k][51:]), np.ones(6))
+    np.testing.assert_allclose(np.asarray(got[0].summed_variance[k][51:]), np.full(6, 1000.0))
+    np.testing.assert_array_equal(np.asarray(got[0].std[k][:51]), np.asarray(norm.std[k]))
+    # The same actions and values, whatever the command says.
+    state = jax.random.normal(jax.random.PRNGKey(8), (5, 57)) * 2.0
+    old = training.make_ppo_network(src_cfg, {k: (51,)}, 12)
+    new = training.make_ppo_network(cfg, {k: (57,)}, 12)
+    for net_old, net_new, i in ((old.policy_network, new.policy_network, 1),
+                                (old.value_network, new.value_network, 2)):
+        want = net_old.apply(norm, params[i], {k: state[:, :51]})
+        have = net_new.apply(got[0], got[i], {k: state})
+        np.testing.assert_allclose(np.asarray(have), np.asarray(want), rtol=1e-5, atol=1e-5)
+        assert float(jnp.abs(want).max()) > 0.1  # a network that does something
+    checked = training._check_init_fits(init, {k: (57,)}, 12, True, 6)
+    assert checked["widened"].startswith("state 51 -> 57: the path command's 6 numbers")
+    # Only the path command's own width is taken in: another tail is refused as before.
+    with pytest.raises(training.UsageError, match="its networks observe"):
+        training._check_init_fits(init, {k: (55,)}, 12, True, 6)
+
+
 def test_check_levels_accepts_a_fresh_batch_and_names_each_problem() -> None:
     from mjx_biped import curriculum
     from mjx_biped.config import EnvConfig
