@@ -662,6 +662,31 @@ def arg_guide_level(text: str) -> float:
     return arg_checked(text, float, lambda v: 0.0 <= v <= 1.0, "a guide level in 0..1")
 
 
+def arg_guide_levels(text: str) -> tuple[float, ...]:
+    """argparse type: one guide level in 0..1, or several separated by commas (a ladder)."""
+    import argparse
+
+    try:
+        return tuple(arg_guide_level(part) for part in text.split(","))
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(
+            "must be a guide level in 0..1, or several separated by commas (0,0.05,0.116), "
+            f"got {text!r}") from None
+
+
+def format_ladder(results: list[dict]) -> str:
+    """The closing table of an evaluation at several guide levels: one row per level."""
+    r0 = results[0]
+    rows = [f"guide ladder ({r0['terrain']} d{r0['difficulty']}, {r0['trials']} trials"
+            + (f", perturbation {r0['perturb']:g} N" if r0["perturb"] else "") + "):",
+            "  guide f   distance % (95% CI)   to the end   fall"]
+    for r in results:
+        lo, hi = r["distance_pct_ci95"]
+        rows.append(f"  {r['guide']:<8g}  {r['distance_pct']:5.1f} ({lo:.1f}-{hi:.1f})"
+                    f"{'':<6}{100 * r['success_rate']:5.1f}%     {100 * r['fall_rate']:5.1f}%")
+    return "\n".join(rows)
+
+
 def build_parser(prog: str = "eval.py") -> Any:
     """The eval.py argument parser."""
     import argparse
@@ -680,9 +705,12 @@ def build_parser(prog: str = "eval.py") -> Any:
     parser.add_argument("--perturb", type=arg_newtons, default=0.0, metavar="NEWTONS",
                         help="perturbation magnitude p: pushes on the base, each of the 6 DOF "
                              "from U(-p, p) (default 0; the paper's test uses 1000)")
-    parser.add_argument("--guide", type=arg_guide_level, default=0.0, metavar="LEVEL",
+    parser.add_argument("--guide", type=arg_guide_levels, default=(0.0,), metavar="LEVEL",
                         help="guide force level f in 0..1 held during the trials (default 0: "
-                             "the paper's evaluation; 1 = the full guide of training)")
+                             "the paper's evaluation; 1 = the full guide of training); "
+                             "several separated by commas (0,0.05,0.116) evaluate each in "
+                             "turn with one compile and end with a table of them (a ladder: "
+                             "how much of the walk the guide still carries)")
     parser.add_argument("--variants", type=arg_positive_int, default=None, metavar="N",
                         help="random terrain samples the trials are spread over (default: "
                              "the run's eval_variants); more samples, a tighter interval, "
@@ -718,6 +746,9 @@ def main(argv: list[str] | None = None, prog: str = "eval.py") -> int:
         check_env_overrides(args.overrides)
     except ValueError as e:
         parser.error(str(e))
+    if args.video and len(args.guide) > 1:
+        parser.error(f"--video films one evaluation: give one --guide level, not "
+                     f"{len(args.guide)}")
     for flag, out in (("--json", args.json), ("--video", args.video)):
         if out is not None and not pathlib.Path(out).absolute().parent.is_dir():
             parser.error(f"{flag}: folder {pathlib.Path(out).absolute().parent} does not exist")
@@ -750,17 +781,22 @@ def main(argv: list[str] | None = None, prog: str = "eval.py") -> int:
           + (f", with {' '.join(args.overrides)}" if args.overrides else "")
           + (", actions sampled from the policy" if args.sample_actions else ""),
           file=sys.stderr, flush=True)
-    result = evaluate(policy, env, trials=args.trials, difficulty=args.difficulty,
-                      perturb=args.perturb, seed=args.seed, guide=args.guide)
-    print(format_summary(result), flush=True)
+    results = []
+    for i, level in enumerate(args.guide):  # the levels are traced: one compiled rollout
+        results.append(evaluate(policy, env, trials=args.trials, difficulty=args.difficulty,
+                                perturb=args.perturb, seed=args.seed, guide=level))
+        print(("\n" if i else "") + format_summary(results[-1]), flush=True)
+    if len(results) > 1:
+        print("\n" + format_ladder(results), flush=True)
+    result = results[0]
     if args.json:
         out = pathlib.Path(args.json)
         tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
-        tmp.write_text(json.dumps({"checkpoint": str(args.path), "step": step,
-                                   "overrides": list(args.overrides),
-                                   "sample_actions": bool(args.sample_actions),
-                                   **public(result)},
-                                  indent=2) + "\n")
+        head = {"checkpoint": str(args.path), "step": step, "overrides": list(args.overrides),
+                "sample_actions": bool(args.sample_actions)}
+        body = (public(result) if len(results) == 1 else
+                {"guide_levels": list(args.guide), "results": [public(r) for r in results]})
+        tmp.write_text(json.dumps({**head, **body}, indent=2) + "\n")
         os.replace(tmp, out)
         print(f"json: {out}")
     if args.video:

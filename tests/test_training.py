@@ -275,6 +275,29 @@ def test_sampled_actions_of_a_checkpoint(run: dict, tmp_path: pathlib.Path,
     assert 0.0 <= result["distance_pct"] <= 100.0
 
 
+def test_eval_at_several_guide_levels(run: dict, tmp_path: pathlib.Path,
+                                      capsys: pytest.CaptureFixture) -> None:
+    """eval.py --guide 0,1: each level in turn, with the numbers it gives alone, then a table
+    of them; the JSON holds one result per level."""
+    common = [str(run["dir"]), "--trials", "2", "--variants", "1", "--time-limit", "1"]
+    ladder, one = tmp_path / "ladder.json", tmp_path / "one.json"
+    assert evaluation.main(common + ["--guide", "0,1", "--json", str(ladder)]) == 0
+    printed = capsys.readouterr().out
+    got = json.loads(ladder.read_text())
+    assert got["guide_levels"] == [0.0, 1.0] and got["step"] == TIMESTEPS
+    assert [r["guide"] for r in got["results"]] == [0.0, 1.0]
+    assert evaluation.main(common + ["--guide", "1", "--json", str(one)]) == 0
+    alone = json.loads(one.read_text())
+    assert alone["guide"] == 1.0 and "results" not in alone  # one level: the usual JSON
+    for key in ("distance_pct", "fall_rate", "per_trial_distance_pct", "guide_joint_share"):
+        assert alone[key] == got["results"][1][key], key
+    assert got["results"][1]["guide_joint_share"] > 0 == got["results"][0]["guide_joint_share"]
+    table = printed[printed.index("guide ladder (flat d10, 2 trials):"):].splitlines()[:4]
+    assert table[1].split()[:2] == ["guide", "f"] and table[3].split()[0] == "1"
+    for row, r in zip(table[2:], got["results"]):
+        assert row.split()[:2] == [f"{r['guide']:g}", f"{r['distance_pct']:.1f}"], row
+
+
 # ---- units ------------------------------------------------------------------------------
 
 
