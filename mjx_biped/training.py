@@ -1157,7 +1157,7 @@ def _check_init_fits(init: dict, obs_size: dict, action_size: int, take_value: b
 def _path_command_added(theirs: dict, ours: dict, meta: dict, path_obs_size: int) -> int:
     """How many path-command numbers this run's state adds to a checkpoint's that had none
     (0 when that is not the only difference): the command follows the 51 numbers
-    (env._observation), so it is the state's tail and nothing before it moves."""
+    (BipedEnv._observe), so it is the state's tail and nothing before it moves."""
     source = meta.get("config", {}).get("env", {}).get("path_obs", {}).get("lookahead", ())
     k = networks.STATE_KEY
     if (not path_obs_size or source or networks.PRIVILEGED_KEY in ours
