@@ -108,12 +108,15 @@ def main(argv: list[str] | None = None) -> int:
     env = evaluation.eval_env_for(cfg, args.difficulty)
     trials = evaluation.Evaluator(env, args.trials).run(
         policy, seed=args.seed, guide=args.guide, difficulty=args.difficulty)
-    print(f"{args.trials} trials: distance {np.round(trials.distance, 2).tolist()} m, "
+    print(f"{args.trials} trials: distance {np.round(trials.distance, 2).tolist()} m "
+          f"({np.round(100 * trials.distance_frac, 1).tolist()}% of the path), "
+          f"success {trials.success.astype(int).tolist()}, "
           f"fall {trials.fall.astype(int).tolist()}, into a pit or off the path "
           f"{trials.fall_pit.astype(int).tolist()}")
     rows = []
     for i in range(trials.poses.shape[0]):
         row = {"trial": i, "distance_m": float(trials.distance[i]),
+               "success": bool(trials.success[i]), "fall": bool(trials.fall[i]),
                "fall_pit": bool(trials.fall_pit[i]), "steps": int(trials.steps[i]),
                **trace(trials.poses[i][: trials.frames[i]], args.points)}
         rows.append(row)
@@ -126,6 +129,11 @@ def main(argv: list[str] | None = None) -> int:
                      "guide": args.guide, "overrides": args.overrides,
                      "terrain_constants": dict(args.terrain_constant)},
             "distance_m": np.round(trials.distance, 3).tolist(),
+            # How each trial ended: the distances alone cannot tell a walk to the path's
+            # end from a fall near it (paths differ in length between terrain samples).
+            "distance_pct": np.round(100 * trials.distance_frac, 2).tolist(),
+            "success": trials.success.tolist(), "fall": trials.fall.tolist(),
+            "timeout": trials.timeout.tolist(),
             "fall_pit": trials.fall_pit.tolist(), "traces": rows})
     return 0
 

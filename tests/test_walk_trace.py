@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import pathlib
 import sys
@@ -77,3 +78,36 @@ def test_a_json_in_a_missing_folder_is_refused_first(capsys) -> None:
         walk_trace.main([POLICY, "--json", "/nonexistent/dir/x.json"])
     assert e.value.code == 2
     assert "--json: folder /nonexistent/dir does not exist" in capsys.readouterr().err
+
+
+def test_the_json_says_how_each_trial_ended(tmp_path, monkeypatch) -> None:
+    # Paths differ in length between terrain samples, so the distances alone cannot tell a
+    # walk to the path's end from a fall near it: the JSON carries each trial's end.
+    from mjx_biped import evaluation
+
+    n, frames = 3, 5
+    fake = evaluation.Trials(
+        distance_frac=np.array([1.0, 0.5, 0.25]), distance=np.array([24.0, 12.0, 6.0]),
+        success=np.array([True, False, False]), fall=np.array([False, True, False]),
+        fall_pit=np.array([False, True, False]), fall_leg=np.zeros(n, bool),
+        timeout=np.array([False, False, True]), nonfinite=np.zeros(n, bool),
+        steps=np.array([3000, 1500, 12000]), variant=np.zeros(n, int),
+        poses=np.tile(np.r_[0.0, 0.0, 0.9, 1.0, np.zeros(15)], (n, frames, 1)),
+        frames=np.full(n, frames))
+
+    class FakeEvaluator:
+        def __init__(self, env, trials):
+            pass
+
+        def run(self, policy, **kwargs):
+            return fake
+
+    monkeypatch.setattr(evaluation, "Evaluator", FakeEvaluator)
+    out = tmp_path / "t.json"
+    assert walk_trace.main([POLICY, "--difficulty", "1", "--json", str(out)]) == 0
+    data = json.loads(out.read_text())
+    assert data["success"] == [True, False, False]
+    assert data["fall"] == [False, True, False] and data["timeout"] == [False, False, True]
+    assert data["distance_pct"] == [100.0, 50.0, 25.0]
+    assert [t["success"] for t in data["traces"]] == [True, False, False]
+    assert [t["fall"] for t in data["traces"]] == [False, True, False]
