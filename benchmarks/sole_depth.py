@@ -17,13 +17,13 @@ from __future__ import annotations
 import pathlib
 import sys
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 HERE = pathlib.Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))  # throughput.run_meta
+sys.path.insert(0, str(HERE))  # throughput.run_meta, probe
 
+import probe  # noqa: E402
 from mjx_biped import evaluation, paths  # noqa: E402
 
 
@@ -32,44 +32,27 @@ def probe_rollout(policy: evaluation.Policy, env: evaluation.BipedEnv, trials: i
     """Per trial: deepest sole (cm below the surface), first step and % with a leg inside,
     % at the end (the episode as the env's own termination ends it)."""
     r = env.robot
-    k_reset, k_act = jax.random.split(jax.random.PRNGKey(seed))
-    levels = evaluation.fixed_levels(trials, difficulty, 0.0, 0.0)
-    state = jax.jit(jax.vmap(env.reset_at))(jax.random.split(k_reset, trials), levels)
 
-    def probe(data):
+    def look(state):
+        data = state.pipeline_state
         soles = data.geom_xpos[r.sole_geoms]
         under = paths.ground_height(env.tables.heights, env.tables.cell, env.tables.origin,
                                     soles[:, :2])
         gap = soles[:, 2] - r.sole_radius - under
-        return jnp.min(gap), env.leg_in_terrain(data)
+        return jnp.min(gap), env.leg_in_terrain(data), state.info["env"].variant
 
-    @jax.jit
-    def step(s, key):
-        s = jax.vmap(lambda s, a: env.step(s, a, render=False))(
-            s, policy.apply(policy.params, s.obs, key))
-        gap, leg = jax.vmap(probe)(s.pipeline_state)
-        return s, gap, leg
-
-    done = np.zeros(trials, bool)
     deepest = np.zeros(trials)
     first_step = np.full(trials, -1)
     first_pct = np.full(trials, np.nan)
     end_pct = np.zeros(trials)
-    key = k_act
-    for t in range(env.cfg.episode_steps):
-        key, k = jax.random.split(key)
-        state, gap, leg = step(state, k)
-        gap, leg = np.asarray(gap), np.asarray(leg)
-        pct = 100.0 * np.asarray(state.metrics["distance_frac"])
-        live = ~done
+    variant = np.zeros(trials, int)
+    for t, metrics, live, (gap, leg, variant) in probe.rollout(policy, env, trials,
+                                                               difficulty, seed, look):
+        pct = 100.0 * metrics["distance_frac"]
         deepest = np.where(live, np.minimum(deepest, gap), deepest)
         hit = live & leg & (first_step < 0)
         first_step[hit], first_pct[hit] = t, pct[hit]
         end_pct = np.where(live, pct, end_pct)
-        done |= np.asarray(state.done) > 0
-        if done.all():
-            break
-    variant = np.asarray(state.info["env"].variant)
     return {"variant": variant.tolist(), "deepest_sole_cm": np.round(-100 * deepest, 2).tolist(),
             "first_leg_step": first_step.tolist(),
             "distance_pct_at_first_leg": [None if np.isnan(x) else round(float(x), 1)

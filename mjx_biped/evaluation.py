@@ -27,6 +27,7 @@ from typing import Any, Callable
 import jax
 import jax.numpy as jnp
 import numpy as np
+from brax.envs.base import State
 
 from mjx_biped import config as config_lib
 from mjx_biped import curriculum, guide, terrain
@@ -258,11 +259,6 @@ class Evaluator:
         nq = env.mj_model.nq
         depth = env.cfg.depth.enabled
 
-        def render_all(state):
-            # Under vmap the env's own per-step schedule would render on every step.
-            images = jax.vmap(env.render)(state.pipeline_state)
-            return jax.vmap(env.with_depth)(state, images)
-
         def rollout(apply: Callable, params: Any, rng: jax.Array, levels: curriculum.Levels):
             k_reset, k_act = jax.random.split(rng)
             state = jax.vmap(env.reset_at)(jax.random.split(k_reset, n), levels)
@@ -277,8 +273,8 @@ class Evaluator:
                 action = apply(params, state.obs, k)
                 nstate = jax.vmap(lambda s, a: env.step(s, a, render=False))(state, action)
                 if depth:  # all trials start together: one clock is every trial's 20 Hz
-                    nstate = jax.lax.cond((t + 1) % env.depth_every == 0, render_all,
-                                          lambda s: s, nstate)
+                    nstate = jax.lax.cond((t + 1) % env.depth_every == 0,
+                                          lambda s: render_all(env, s), lambda s: s, nstate)
                 ended = (nstate.done > 0) & ~done
                 out = {**{name: jnp.where(ended, nstate.metrics[name], out[name])
                           for name in _RECORDED},
@@ -469,6 +465,14 @@ def format_summary(result: dict) -> str:
 
 _EVALUATORS: list[tuple[BipedEnv, Evaluator]] = []
 _MAX_CACHED = 4
+
+
+def render_all(env: BipedEnv, state: State) -> State:
+    """A batch of states with a fresh depth image each. A rollout of trials that all started
+    together renders on one clock with this (every `env.depth_every` steps, stepping with
+    `render=False`): under vmap the env's own per-step schedule would render every step."""
+    images = jax.vmap(env.render)(state.pipeline_state)
+    return jax.vmap(env.with_depth)(state, images)
 
 
 def fixed_levels(n: int, difficulty: int, guide: float, perturb: float) -> curriculum.Levels:

@@ -63,6 +63,24 @@ def sole_contacts(data: mjx.Data, sole_geoms: jax.Array) -> jax.Array:
     return jnp.any(is_sole & touching[:, None], axis=0)
 
 
+EDGE_DROP = 0.05  # m: the surface under a sole corner this far below a touching one's is an edge
+
+
+def corners_over_edge(under: jax.Array, touching: jax.Array, drop: float = EDGE_DROP
+                      ) -> jax.Array:
+    """(..., 4) bool: each sole corner of a foot hanging over an edge, from the terrain
+    height under each corner's centre (..., 4) and which corners touch (..., 4) bool.
+
+    A corner is over an edge when the surface under it lies more than `drop` below the
+    surface under the foot's highest touching corner: a toe past a stone's far edge, a heel
+    short of its near one, a side over a pit or a stair's riser. A foot that touches nothing
+    hangs over nothing. Heights only, not the corners' own: a heel lifted on flat ground at
+    push-off is not over an edge.
+    """
+    support = jnp.max(jnp.where(touching, under, -jnp.inf), axis=-1, keepdims=True)
+    return jnp.any(touching, axis=-1, keepdims=True) & (support - under > drop)
+
+
 def probe_world(data: mjx.Data, geoms: jax.Array, local: jax.Array) -> jax.Array:
     """(P, 3) world positions of points fixed in geoms (robot.probe_points)."""
     return data.geom_xpos[geoms] + jnp.einsum("pij,pj->pi", data.geom_xmat[geoms], local)

@@ -1,0 +1,52 @@
+"""A policy's evaluation rollout, stepped from Python so that a benchmark can look at every
+control step: what `eval.py` runs (the same reset, levels, deterministic actions and the
+depth image's one 20 Hz clock), with a probe of the state (a brax State: its pipeline_state, info) after each step.
+
+    for t, metrics, live, probed in probe.rollout(policy, env, trials, difficulty, seed, fn):
+        ...  # numpy: metrics[name] (trials,), live (trials,) bool, probed: fn's outputs
+
+The env does not reset a trial that has ended: `live` says which trials were still running
+at this step (the step that ends one included); an ended trial's later values are to be
+ignored.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Iterator
+
+import jax
+import numpy as np
+
+from mjx_biped import evaluation
+
+
+def rollout(policy: evaluation.Policy, env: evaluation.BipedEnv, trials: int, difficulty: int,
+            seed: int, probe: Callable[[Any], Any], guide: float = 0.0
+            ) -> Iterator[tuple[int, dict[str, np.ndarray], np.ndarray, Any]]:
+    """Yields (step, metrics, live, probe(state) per trial) until every trial has
+    ended or the episode's step limit is reached."""
+    k_reset, k_act = jax.random.split(jax.random.PRNGKey(seed))
+    levels = evaluation.fixed_levels(trials, difficulty, guide, 0.0)
+    state = jax.jit(jax.vmap(env.reset_at))(jax.random.split(k_reset, trials), levels)
+    depth = env.cfg.depth.enabled
+
+    @jax.jit
+    def step(s, key, t):
+        s = jax.vmap(lambda s, a: env.step(s, a, render=False))(
+            s, policy.apply(policy.params, s.obs, key))
+        if depth:
+            s = jax.lax.cond((t + 1) % env.depth_every == 0,
+                             lambda s: evaluation.render_all(env, s), lambda s: s, s)
+        return s, jax.vmap(probe)(s)
+
+    done = np.zeros(trials, bool)
+    key = k_act
+    for t in range(env.cfg.episode_steps):
+        key, k = jax.random.split(key)
+        state, probed = step(state, k, t)
+        live = ~done
+        done = done | (np.asarray(state.done) > 0)
+        yield (t, {k: np.asarray(v) for k, v in state.metrics.items()}, live,
+               jax.tree_util.tree_map(np.asarray, probed))
+        if done.all():
+            return
