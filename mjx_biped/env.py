@@ -385,7 +385,8 @@ class BipedEnv(Env):
             joint_pos=data.qpos[r.joint_qpos], target_pos=self.trajectory[gait_state.index],
             joint_vel=data.qvel[r.joint_qvel], height_error=height - self.nominal_height,
             roll=rpy[0], pitch=rpy[1], landed=landed, step_lengths=gait_state.last_step,
-            action=action, lateral=lateral, yaw_error=paths.wrap_angle(rpy[2] - heading))
+            action=action, lateral=lateral, yaw_error=paths.wrap_angle(rpy[2] - heading),
+            over_edge=self._corners_over_edge(data, contact))
         reward, terms = rewards.compute(inputs, cfg.rewards)
 
         t = cfg.termination
@@ -474,6 +475,14 @@ class BipedEnv(Env):
     def _row(self, difficulty: jax.Array) -> jax.Array:
         """Grid row holding `difficulty` (the nearest row if the grid lacks it)."""
         return jnp.argmin(jnp.abs(self.tables.levels - difficulty))
+
+    def _corners_over_edge(self, data: mjx.Data, contact: jax.Array) -> jax.Array:
+        """(2, 4) bool, the sole corners over an edge (the foothold term's input); not
+        looked up while that term is off, so the paper's reward costs nothing for it."""
+        if not self.cfg.rewards.foothold_w:
+            return jnp.zeros((2, 4), bool)
+        under = self._ground(data.geom_xpos[self.robot.sole_geoms][:, :2])
+        return sensing.corners_over_edge(under.reshape(2, 4), contact.reshape(2, 4))
 
     def _ground(self, xy: jax.Array) -> jax.Array:
         """The heightfield's surface at xy (what the soles and rays meet)."""

@@ -2,7 +2,8 @@
 
 Each term but act is w * exp(-c * e) for its error e; act is w_act * sum(a^2) with w_act < 0.
 Weights and sharpness live in `RewardWeights` (config.py), one set for every terrain. A
-seventh term, line (the path's line held), is not in the paper and is off (w = 0) by default.
+seventh term, line (the path's line held), and an eighth, foothold (no sole corner over an
+edge), are not in the paper and are off (w = 0) by default.
 Rewards read the quantities in `RewardInputs`; they never write state.
 """
 
@@ -36,6 +37,7 @@ class RewardInputs:
     action: jax.Array  # (12,) policy output in [-1, 1]
     lateral: jax.Array  # m, base offset from the path centreline (left +)
     yaw_error: jax.Array  # rad, base yaw minus the path heading, wrapped to [-pi, pi)
+    over_edge: jax.Array  # (2, 4) bool, each sole corner over an edge (right foot, then left)
 
 
 def _shaped(w: float, c: float, error: jax.Array) -> jax.Array:
@@ -83,6 +85,14 @@ def line(x: RewardInputs, w: RewardWeights) -> jax.Array:
     return _shaped(w.line_w, w.line_c, x.lateral**2 + x.yaw_error**2)
 
 
+def foothold(x: RewardInputs, w: RewardWeights) -> jax.Array:
+    """Sole corners over an edge, a cost (w <= 0): w times each foot's share of its four
+    corners over one, summed over both feet (not in the paper: w = 0 by default). Paid every
+    step a foot stands so, not only at its touchdown, so that it is on the scale of the
+    per-step terms and a foot shuffled back on to the stone stops paying."""
+    return w.foothold_w * jnp.sum(jnp.mean(x.over_edge.astype(jnp.float32), axis=-1))
+
+
 def check_weights(w: RewardWeights) -> None:
     """Raise ValueError, naming the keys, for weights that are not finite, a negative
     sharpness (exp(-c e) would grow with the error) or a positive act weight (a reward for
@@ -94,8 +104,10 @@ def check_weights(w: RewardWeights) -> None:
             problems.append(f"rewards.{f.name} must be finite, got {value}")
         elif f.name.endswith("_c") and value < 0:
             problems.append(f"rewards.{f.name} must be >= 0, got {value}")
-    if math.isfinite(w.act_w) and w.act_w > 0:
-        problems.append(f"rewards.act_w must be <= 0 (a cost), got {w.act_w}")
+    for name in ("act_w", "foothold_w"):
+        value = getattr(w, name)
+        if math.isfinite(value) and value > 0:
+            problems.append(f"rewards.{name} must be <= 0 (a cost), got {value}")
     if problems:
         raise ValueError("; ".join(problems))
 
@@ -108,6 +120,7 @@ REWARD_TERMS: dict[str, Callable[[RewardInputs, RewardWeights], jax.Array]] = {
     "step": step,
     "act": act,
     "line": line,
+    "foothold": foothold,
 }
 
 

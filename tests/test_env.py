@@ -132,6 +132,7 @@ BAD_ENV_SETTINGS = [
     ("perturb.torque_scale=-1", "perturb.torque_scale must be >= 0"),
     ("rewards.goal_c=-2", "rewards.goal_c must be >= 0"),
     ("rewards.act_w=0.1", "rewards.act_w must be <= 0"),
+    ("rewards.foothold_w=0.2", "rewards.foothold_w must be <= 0 (a cost)"),
     ("rewards.pos_w=nan", "rewards.pos_w must be finite"),
     ("termination.time_limit=0", "termination.time_limit must be > 0 s"),
     ("termination.leg_depth=-0.01", "termination.leg_depth must be >= 0 m"),

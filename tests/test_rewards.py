@@ -29,7 +29,8 @@ def on_target(**changes: object) -> rewards.RewardInputs:
         joint_vel=jnp.zeros(12), height_error=jnp.float32(0.0), roll=jnp.float32(0.0),
         pitch=jnp.float32(0.0), landed=jnp.bool_(True),
         step_lengths=jnp.array([0.5, 0.5], jnp.float32), action=jnp.zeros(12),
-        lateral=jnp.float32(0.0), yaw_error=jnp.float32(0.0))
+        lateral=jnp.float32(0.0), yaw_error=jnp.float32(0.0),
+        over_edge=jnp.zeros((2, 4), bool))
     return x.replace(**{k: jnp.asarray(v) for k, v in changes.items()})
 
 
@@ -44,12 +45,13 @@ def term_names_from_weights() -> set[str]:
 
 def test_registry_matches_weights_exactly() -> None:
     assert set(rewards.REWARD_TERMS) == term_names_from_weights()
-    assert set(rewards.REWARD_TERMS) == {"goal", "pos", "vel", "base", "step", "act", "line"}
+    assert set(rewards.REWARD_TERMS) == {"goal", "pos", "vel", "base", "step", "act", "line",
+                                         "foothold"}
     fields = {f.name for f in dataclasses.fields(RewardWeights)}
     for name in rewards.REWARD_TERMS:
         assert f"{name}_w" in fields
-        # Every shaped term has a sharpness; act is the only one without.
-        assert (f"{name}_c" in fields) == (name != "act")
+        # Every shaped term has a sharpness; the costs act and foothold have none.
+        assert (f"{name}_c" in fields) == (name not in ("act", "foothold"))
 
 
 def test_every_term_is_at_its_max_on_target() -> None:
@@ -60,6 +62,7 @@ def test_every_term_is_at_its_max_on_target() -> None:
         assert float(terms[f"reward/{name}"]) == pytest.approx(getattr(W, f"{name}_w"), rel=1e-6)
     assert float(terms["reward/act"]) == 0.0
     assert float(terms["reward/line"]) == 0.0  # off by default: the paper's six terms
+    assert float(terms["reward/foothold"]) == 0.0
     expected = W.goal_w + W.pos_w + W.vel_w + W.base_w + W.step_w
     assert float(total) == pytest.approx(expected, rel=1e-6)
     assert expected == pytest.approx(1.0)  # the documented weights make a maximal reward of 1
@@ -109,6 +112,42 @@ def test_line_pays_for_holding_the_path_and_is_off_by_default() -> None:
     assert W.line_w == 0.0
     assert float(rewards.line(away, W)) == 0.0
     total, terms = rewards.compute(away, W)
+    assert float(total) == pytest.approx(float(rewards.compute(on_target(), W)[0]))
+
+
+def test_corners_over_an_edge_are_read_from_the_heights_under_them() -> None:
+    # Right foot: heel corners on a stone (0), toes over a pit (-1): the toes hang over.
+    # Left foot: on a stair tread at 0.17 with its heel 2 cm lower (not an edge: < 5 cm).
+    under = jnp.array([[-1.0, -1.0, 0.0, 0.0], [0.17, 0.17, 0.15, 0.15]])
+    touching = jnp.array([[False, False, True, True], [True, True, False, False]])
+    over = np.asarray(sensing.corners_over_edge(under, touching))
+    np.testing.assert_array_equal(over, [[1, 1, 0, 0], [0, 0, 0, 0]])
+    # A foot in the air hangs over nothing, whatever is under it.
+    over = np.asarray(sensing.corners_over_edge(under, jnp.zeros((2, 4), bool)))
+    assert not over.any()
+    # Measured from the highest touching corner: a toe that touched the pit floor does not
+    # make the stone under the heel an edge; the pit under the toe is one for the heel.
+    over = np.asarray(sensing.corners_over_edge(under[0], jnp.array([True, False, True, False])))
+    np.testing.assert_array_equal(over, [1, 1, 0, 0])
+    # The threshold: a 6 cm drop is an edge at the default 5 cm, not at 10 cm.
+    step = jnp.array([0.0, 0.0, -0.06, -0.06])
+    assert np.asarray(sensing.corners_over_edge(step, jnp.array([1, 1, 0, 0], bool))).sum() == 2
+    assert not np.asarray(sensing.corners_over_edge(step, jnp.array([1, 1, 0, 0], bool),
+                                                    drop=0.1)).any()
+
+
+def test_foothold_costs_the_share_of_corners_over_an_edge_and_is_off_by_default() -> None:
+    w = dataclasses.replace(W, foothold_w=-0.2)
+    assert float(rewards.foothold(on_target(), w)) == 0.0  # both soles wholly on
+    toes = jnp.array([[True, True, False, False], [False, False, False, False]])
+    assert float(rewards.foothold(on_target(over_edge=toes), w)) == pytest.approx(-0.1)
+    three = jnp.array([[True, True, True, False], [True, False, False, False]])
+    assert float(rewards.foothold(on_target(over_edge=three), w)) == pytest.approx(
+        -0.2 * (0.75 + 0.25))
+    # Default weights: nothing, however far off, and no other term sees the edge.
+    assert W.foothold_w == 0.0
+    assert float(rewards.foothold(on_target(over_edge=three), W)) == 0.0
+    total, _ = rewards.compute(on_target(over_edge=three), W)
     assert float(total) == pytest.approx(float(rewards.compute(on_target(), W)[0]))
 
 
@@ -167,6 +206,7 @@ def test_env_logs_every_term_and_sums_them(env, start, rollout) -> None:
         assert np.all(v > 0) and np.all(v <= getattr(W, f"{term}_w") + 1e-6)
     np.testing.assert_allclose(m["reward/act"], 0.0)  # zero action
     np.testing.assert_allclose(m["reward/line"], 0.0)  # off by default
+    np.testing.assert_allclose(m["reward/foothold"], 0.0)
     # step is paid only on the steps where the swing foot landed (swing indicator flips).
     swing = np.concatenate([[start.info["env"].gait.swing_left], rec["swing_left"]]).astype(int)
     flips = np.flatnonzero(np.diff(swing) != 0)  # rows whose step saw a landing
@@ -206,3 +246,37 @@ def test_env_pays_line_from_its_offset_and_yaw(line_env, offset: float, yaw: flo
     expected = 0.5 * np.exp(-10.0 * (float(lateral) ** 2 + (base_yaw - heading) ** 2))
     assert float(after.metrics["reward/line"]) == pytest.approx(expected, rel=1e-3)
     assert float(after.metrics["reward/line"]) < 0.5 * 0.6  # well off the line pays less
+
+
+@pytest.fixture(scope="module")
+def foothold_env():
+    """A gaps env (straight path down the corridor, heading 0) charging foothold_w = -0.2."""
+    cfg = EnvConfig(rewards=RewardWeights(foothold_w=-0.2), depth=DepthConfig(enabled=False),
+                    spawn_lateral=0.0, spawn_yaw=0.0)
+    env = mjx_biped.make_env("gaps", cfg, n_levels=1, n_variants=1, layout="train", seed=0)
+    return env, jax.jit(env.reset)(jax.random.PRNGKey(0)), jax.jit(env.step)
+
+
+def test_env_charges_foothold_for_toes_over_a_gap(foothold_env) -> None:
+    """The spawn stands in the target walk's first pose, the right foot 0.5 m ahead. Its
+    front corners 3 cm past a gap's near edge cost half the weight (half of one foot over
+    the edge, the left foot wholly on the walkway); 10 cm short of the edge, nothing."""
+    env, start, step = foothold_env
+    r = env.robot
+    qpos = np.array(start.pipeline_state.qpos)
+    y = float(qpos[1])
+    # The first gap ahead along the path: where the surface under the centreline drops.
+    xs = np.arange(qpos[0], qpos[0] + 8.0, 0.005)
+    h = env.grid.height_at(xs, np.full_like(xs, y))
+    edge = float(xs[np.argmax(h < -0.2)])
+    assert h[0] > -0.01 and edge > qpos[0]
+    soles = np.asarray(start.pipeline_state.geom_xpos)[r.sole_geoms]  # right 4, then left 4
+    right_toe, right_heel, left_toe = soles[0, 0], soles[2, 0], soles[4, 0]
+    assert right_toe - left_toe > 0.4  # the right foot leads
+    for shift, expected in ((edge + 0.03 - right_toe, -0.1), (edge - 0.10 - right_toe, 0.0)):
+        assert right_heel + shift < edge - 0.1 and left_toe + shift < edge - 0.3
+        q = qpos.copy()
+        q[0] += shift
+        s = start.replace(pipeline_state=start.pipeline_state.replace(qpos=jnp.asarray(q)))
+        after = step(s, jnp.zeros(12))
+        assert float(after.metrics["reward/foothold"]) == pytest.approx(expected, abs=1e-6)
