@@ -28,7 +28,6 @@ import collections
 import pathlib
 import sys
 
-import jax.numpy as jnp
 import numpy as np
 
 HERE = pathlib.Path(__file__).resolve().parent
@@ -94,8 +93,9 @@ def placement_rollout(policy: evaluation.Policy, env: evaluation.BipedEnv, trial
     def look(state):
         soles = state.pipeline_state.geom_xpos[r.sole_geoms]  # right foot's 4, then left's
         under = paths.ground_height(env.tables.heights, env.tables.cell, env.tables.origin,
-                                    soles[:, :2])
-        return soles[:, 2] - r.sole_radius - under, under
+                                    soles[:, :2]).reshape(len(SIDES), n_corners)
+        gap = soles[:, 2].reshape(len(SIDES), n_corners) - r.sole_radius - under
+        return gap, sensing.corners_over_edge(under, gap < CONTACT_GAP)
 
     # SIDES order is the sole geoms' (robot.SOLE_NAMES): the first foot's corners first.
     # Both feet stand at the start: no swing yet, so no touchdown until each has swung.
@@ -105,13 +105,9 @@ def placement_rollout(policy: evaluation.Policy, env: evaluation.BipedEnv, trial
     end = {"distance_pct": np.zeros(trials), "success": np.zeros(trials, bool),
            "fall": np.zeros(trials, bool), "fall_pit": np.zeros(trials, bool),
            "timeout": np.zeros(trials, bool)}
-    for t, metrics, live, (gap, under) in probe.rollout(policy, env, trials, difficulty,
-                                                        seed, look, guide=guide):
-        gap = gap.reshape(trials, len(SIDES), n_corners)
-        under = under.reshape(trials, len(SIDES), n_corners)
-        touching = (gap < CONTACT_GAP).any(axis=2)
-        down, air = touchdowns(touching, air)
-        over = np.asarray(sensing.corners_over_edge(under, gap < CONTACT_GAP))
+    for t, metrics, live, (gap, over) in probe.rollout(policy, env, trials, difficulty,
+                                                       seed, look, guide=guide):
+        down, air = touchdowns((gap < CONTACT_GAP).any(axis=2), air)
         for i, f in zip(*np.nonzero(down & live[:, None])):
             name = label(over[i, f], SIDES[f])
             last[i] = name
