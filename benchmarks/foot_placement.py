@@ -149,15 +149,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", default=None, help="write the result here (atomically)")
     parser.add_argument("overrides", nargs="*", metavar="env.KEY=VALUE")
     args = parser.parse_intermixed_args(argv)
-    if args.json and not pathlib.Path(args.json).absolute().parent.is_dir():
-        parser.error(f"--json: folder {pathlib.Path(args.json).absolute().parent} does not exist")
-    try:
-        evaluation.check_env_overrides(args.overrides)
-        policy, cfg = evaluation.load_policy(args.path)
-        cfg = evaluation.with_env_overrides(cfg, args.overrides)
-    except (evaluation.CheckpointError, ValueError) as e:
-        parser.error(str(e))
-    env = evaluation.eval_env_for(cfg, args.difficulty)
+    policy, env = probe.load(parser, args.path, args.overrides, args.difficulty, args.json)
     result = placement_rollout(policy, env, args.trials, args.difficulty, args.seed, args.guide)
     s = summary(result)
     share = {k: f"{v} ({100 * v / max(s['touchdowns'], 1):.0f}%)" for k, v in s["labels"].items()}

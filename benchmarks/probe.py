@@ -1,6 +1,7 @@
 """A policy's evaluation rollout, stepped from Python so that a benchmark can look at every
 control step: what `eval.py` runs (the same reset, levels, deterministic actions and the
-depth image's one 20 Hz clock), with a probe of the state (a brax State: its pipeline_state, info) after each step.
+depth image's one 20 Hz clock), with a probe of the state (a brax State: its
+pipeline_state, its info) after each step.
 
     for t, metrics, live, probed in probe.rollout(policy, env, trials, difficulty, seed, fn):
         ...  # numpy: metrics[name] (trials,), live (trials,) bool, probed: fn's outputs
@@ -12,12 +13,29 @@ ignored.
 
 from __future__ import annotations
 
+import pathlib
 from typing import Any, Callable, Iterator
 
 import jax
 import numpy as np
 
 from mjx_biped import evaluation
+
+
+def load(parser: Any, path: str, overrides: list[str], difficulty: int,
+         json_out: str | None) -> tuple[evaluation.Policy, evaluation.BipedEnv]:
+    """A probing benchmark's policy and evaluation env from its command line, every bad
+    input a one-line `parser.error` (exit 2) before anything runs: the --json folder, the
+    env.KEY=VALUE overrides, the run or checkpoint."""
+    if json_out and not pathlib.Path(json_out).absolute().parent.is_dir():
+        parser.error(f"--json: folder {pathlib.Path(json_out).absolute().parent} does not exist")
+    try:
+        evaluation.check_env_overrides(overrides)
+        policy, cfg = evaluation.load_policy(path)
+        cfg = evaluation.with_env_overrides(cfg, overrides)
+    except (evaluation.CheckpointError, ValueError) as e:
+        parser.error(str(e))
+    return policy, evaluation.eval_env_for(cfg, difficulty)
 
 
 def rollout(policy: evaluation.Policy, env: evaluation.BipedEnv, trials: int, difficulty: int,

@@ -72,18 +72,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("overrides", nargs="*", metavar="env.KEY=VALUE")
     args = parser.parse_intermixed_args(argv)
     overrides = ["env.termination.leg_in_terrain=false", *args.overrides]
-    try:
-        evaluation.check_env_overrides(overrides)
-    except ValueError as e:
-        parser.error(str(e))
-    if args.json and not pathlib.Path(args.json).absolute().parent.is_dir():
-        parser.error(f"--json: folder {pathlib.Path(args.json).absolute().parent} does not exist")
-    try:
-        policy, cfg = evaluation.load_policy(args.path)
-        cfg = evaluation.with_env_overrides(cfg, overrides)
-    except (evaluation.CheckpointError, ValueError) as e:
-        parser.error(str(e))
-    env = evaluation.eval_env_for(cfg, args.difficulty)
+    policy, env = probe.load(parser, args.path, overrides, args.difficulty, args.json)
     out = {"meta": run_meta(), "checkpoint": args.path, "difficulty": args.difficulty,
            "trials": args.trials, "seed": args.seed, "overrides": overrides,
            **probe_rollout(policy, env, args.trials, args.difficulty, args.seed)}

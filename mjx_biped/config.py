@@ -104,10 +104,11 @@ class RewardWeights:
     # Not in the paper (0 = off): a cost, per control step, for sole corners standing over
     # an edge (sensing.corners_over_edge: a toe past a stone, a heel short of it), w times
     # the share of each touching foot's four corners over one, summed over both feet. The
-    # steps policies fall after a touchdown with one corner on the stone, and land with a
-    # pair of corners off it 67% of the time (RESULTS.md, "where the steps policy's feet
-    # land"); the paper pays for the target walk's joint angles but nothing for where a foot
-    # lands. w <= 0; at -0.2 a foot half off costs what line_w 0.2 pays for the line.
+    # steps policies fall after a touchdown with one corner on the stone, and past the solid
+    # start land with a toe or heel pair off it 74% of the time (RESULTS.md, "where the steps
+    # policy's feet land"); the paper pays for the target walk's joint angles but nothing for
+    # where a foot lands. w <= 0; at -0.2 a foot half off costs 0.1 a step, half the most
+    # that line_w 0.2 pays for the line.
     foothold_w: float = 0.0
 
 
