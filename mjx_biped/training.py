@@ -131,18 +131,71 @@ def resolve_config(terrain_kind: str, overrides: list[str] | tuple[str, ...] = (
     on_cpu = backend() == "cpu" if on_cpu is None else on_cpu
     base = [f"env.terrain.kind={terrain_kind}", f"ablation={ablation}"]
     base += list(CPU_PROFILE) if on_cpu else []
+    try:
+        cfg = config_lib.with_overrides(TrainConfig(), base)
+        cfg = dataclasses.replace(cfg, env=presets.apply(ablation, cfg.env))
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    return _with_overrides_and_flags(cfg, overrides, num_envs, timesteps, seed, devices)
+
+
+def _with_overrides_and_flags(cfg: TrainConfig, overrides: list[str] | tuple[str, ...],
+                              num_envs: int | None, timesteps: int | None, seed: int | None,
+                              devices: int | None) -> TrainConfig:
+    """`cfg` with the dotted overrides, then the explicit flags, applied; validated."""
     flags = [f"{key}={value}" for key, value in (("ppo.num_envs", num_envs),
                                                   ("ppo.num_timesteps", timesteps),
                                                   ("seed", seed), ("devices", devices))
              if value is not None]
     try:
-        cfg = config_lib.with_overrides(TrainConfig(), base)
-        cfg = dataclasses.replace(cfg, env=presets.apply(ablation, cfg.env))
         cfg = config_lib.with_overrides(cfg, list(overrides) + flags)
     except ValueError as e:
         raise UsageError(str(e)) from None
     validate(cfg)
     return cfg
+
+
+# Settings that belong to one call or machine, not to what a run learns: a fork with
+# --same-settings starts them at their defaults, and they are left out of the settings a
+# fork reports as changed from its source.
+PER_CALL_KEYS = ("time_budget_s", "stop_at_pct", "devices")
+
+
+def source_config(init_path: str | pathlib.Path) -> TrainConfig:
+    """The config that the checkpoint `init_path` (as --init-from takes it) was trained with:
+    its metadata's, keys it predates at the values runs had then (config.LEGACY_DEFAULTS)."""
+    try:
+        _, _, meta = read_checkpoint(init_path)
+        return config_lib.from_dict(TrainConfig, config_lib.with_legacy_defaults(
+            dict(meta["config"])))
+    except CheckpointError as e:
+        raise UsageError(f"cannot start from {init_path}: {e}") from None
+    except (ValueError, TypeError, KeyError) as e:
+        raise UsageError(f"cannot start from {init_path}: its config is unreadable: {e}") from None
+
+
+def resolve_same_settings(init_path: str, terrain_kind: str | None = None,
+                          overrides: list[str] | tuple[str, ...] = (),
+                          num_envs: int | None = None, timesteps: int | None = None,
+                          seed: int | None = None, ablation: str | None = None,
+                          devices: int | None = None) -> TrainConfig:
+    """train.py --init-from RUN --same-settings: the config RUN's checkpoint was trained
+    with, instead of the defaults, the CPU profile and a preset; then --terrain, the
+    overrides and the flags as for any new run. Its own init (a fork of a fork names its
+    source) and the per-call keys start afresh. A preset cannot be changed on top of another
+    (presets set keys, they do not undo them): --ablation must name the source's or be left
+    out; the keys themselves may be overridden."""
+    source = source_config(init_path)
+    if ablation is not None and ablation != source.ablation:
+        raise UsageError(f"--same-settings keeps the source run's ablation ({source.ablation}); "
+                         f"drop --ablation {ablation}, or set the keys it changes as "
+                         "KEY=VALUE overrides")
+    fresh = TrainConfig()
+    cfg = dataclasses.replace(source, init=dataclasses.replace(fresh.init, path=str(init_path)),
+                              **{k: getattr(fresh, k) for k in PER_CALL_KEYS})
+    base = [f"env.terrain.kind={terrain_kind}"] if terrain_kind else []
+    return _with_overrides_and_flags(cfg, base + list(overrides), num_envs, timesteps, seed,
+                                     devices)
 
 
 def _quoted(overrides: tuple[str, ...]) -> str:
@@ -962,7 +1015,7 @@ def prepare_init(cfg: TrainConfig) -> tuple[TrainConfig, dict | None]:
     path = step_dir.absolute()
     cfg = dataclasses.replace(cfg, init=dataclasses.replace(i, path=str(path)))
     changes = {k: v for k, v in config_lib.changes(source, cfg).items()
-               if not k.startswith("init.")}
+               if not k.startswith("init.") and k not in PER_CALL_KEYS}
     try:
         params = params_from_checkpoint(raw, cfg, meta)
     except CheckpointError as e:
@@ -1580,6 +1633,10 @@ run directory (default runs/<terrain>-<timestamp>):
     python train.py --terrain stairs --init-from runs/stairs-A init.levels=true \\
       env.curriculum.guide_recover_after=3
   init.json records the checkpoint taken and every setting changed from its run.
+  With --same-settings the new run starts from the settings that checkpoint was trained
+  with (not the defaults, the CPU profile or a preset) and the command's changes on top:
+    python train.py --init-from runs/steps-A --same-settings init.levels=true \
+      env.rewards.foothold_w=-0.2
 
 several accelerators (README "Scaling out"):
   One host: every local device trains (Brax PPO data parallelism: ppo.num_envs split over
@@ -1616,8 +1673,13 @@ def build_parser(prog: str = "train.py") -> Any:
                              "checkpoints/ or one step (init.path; init.levels=true also "
                              "starts every env at its curriculum levels, init.value=false "
                              "takes a fresh value network)")
-    parser.add_argument("--ablation", default="full", metavar="NAME",
-                        help=f"curriculum preset: {', '.join(ABLATIONS)} (default: full)")
+    parser.add_argument("--same-settings", action="store_true",
+                        help="with --init-from: start from the settings the checkpoint was "
+                             "trained with (then --terrain, KEY=VALUE and the flags on top) "
+                             "instead of the defaults, the CPU profile and a preset")
+    parser.add_argument("--ablation", default=None, metavar="NAME",
+                        help=f"curriculum preset: {', '.join(ABLATIONS)} (default: full; with "
+                             "--same-settings, the source run's)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         dest="set_overrides", help="a TrainConfig override (repeatable)")
     parser.add_argument("--time-budget", type=float, default=None, metavar="SECONDS",
@@ -1695,8 +1757,11 @@ def main(argv: list[str] | None = None, prog: str = "train.py") -> int:
         parser.error(f"--time-budget must be a number of seconds > 0, got {args.time_budget}")
     if args.stop_at is not None and not (0 < args.stop_at <= 100):
         parser.error(f"--stop-at must be a distance percentage in (0, 100], got {args.stop_at}")
-    if args.ablation not in ABLATIONS:
+    if args.ablation is not None and args.ablation not in ABLATIONS:
         parser.error(f"unknown ablation {args.ablation!r}; valid: {', '.join(ABLATIONS)}")
+    if args.same_settings and args.init_from is None:
+        parser.error("--same-settings takes the settings of the checkpoint that --init-from "
+                     "names; add --init-from RUN")
     if args.devices is not None and args.devices <= 0:
         parser.error(f"--devices must be > 0 (leave it out for all local devices), got "
                      f"{args.devices}")
@@ -1724,10 +1789,10 @@ def main(argv: list[str] | None = None, prog: str = "train.py") -> int:
             changed = [n for n, v in (("--num-envs", args.num_envs), ("--seed", args.seed),
                                       ("--init-from", args.init_from),
                                       ("overrides", overrides or None)) if v is not None]
-            if changed or args.ablation != "full":
+            changed += ["--ablation"] if args.ablation is not None else []
+            if changed:
                 parser.error("--resume continues the saved config.json; drop "
-                             + ", ".join(changed + (["--ablation"] if args.ablation != "full"
-                                                    else []))
+                             + ", ".join(changed)
                              + " (only --timesteps may extend the run)")
             cfg, checkpoint = prepare_run(run_dir, None, resume=True, timesteps=args.timesteps,
                                           devices=args.devices)
@@ -1735,21 +1800,30 @@ def main(argv: list[str] | None = None, prog: str = "train.py") -> int:
                 parser.error(f"--terrain {args.terrain} but {run_dir} trains "
                              f"{cfg.env.terrain.kind}")
         else:
-            if args.terrain is None:
-                parser.error("--terrain is required for a new run; choose from "
-                             + ", ".join(terrain.TERRAINS))
             on_cpu = backend() == "cpu"
-            if args.init_from is not None:  # before the overrides: init.levels etc. beat it
-                overrides = [f"init.path={args.init_from}"] + overrides
-            cfg = resolve_config(args.terrain, overrides, args.num_envs, args.timesteps,
-                                 args.seed, args.ablation, on_cpu=on_cpu, devices=args.devices)
-            run_dir = pathlib.Path(args.run_dir) if args.run_dir else default_run_dir(args.terrain)
+            if args.same_settings:
+                cfg = resolve_same_settings(args.init_from, args.terrain, overrides,
+                                            args.num_envs, args.timesteps, args.seed,
+                                            args.ablation, devices=args.devices)
+            else:
+                if args.terrain is None:
+                    parser.error("--terrain is required for a new run; choose from "
+                                 + ", ".join(terrain.TERRAINS))
+                if args.init_from is not None:  # before the overrides: init.levels etc. beat it
+                    overrides = [f"init.path={args.init_from}"] + overrides
+                cfg = resolve_config(args.terrain, overrides, args.num_envs, args.timesteps,
+                                     args.seed, args.ablation or "full", on_cpu=on_cpu,
+                                     devices=args.devices)
+            kind = cfg.env.terrain.kind
+            run_dir = pathlib.Path(args.run_dir) if args.run_dir else default_run_dir(kind)
             if lead:  # the other processes write nothing (and may see the lead's new dir)
                 prepare_run(run_dir, cfg, resume=False)
             checkpoint = None
             cfg, init = prepare_init(cfg)
             if on_cpu and lead:
-                print(f"no accelerator (jax backend: cpu): small CPU configuration "
+                what = ("the source run's settings (--same-settings), not the small CPU "
+                        "profile" if args.same_settings else "small CPU configuration")
+                print(f"no accelerator (jax backend: cpu): {what} "
                       f"({cfg.ppo.num_envs} envs, {cfg.ppo.num_timesteps:,} steps); "
                       "see --help to change it", file=sys.stderr, flush=True)
                 notice = cpu_depth_notice(cfg, on_cpu)

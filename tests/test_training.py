@@ -976,6 +976,63 @@ def test_init_from_cli(run: dict, tmp_path: pathlib.Path, capsys) -> None:
     assert not (tmp_path / "x").exists()
 
 
+def test_same_settings_forks_from_the_source_runs_config(run: dict, tmp_path: pathlib.Path,
+                                                         capsys) -> None:
+    """--same-settings: the source checkpoint's config (not the defaults or the CPU profile),
+    with its own init and per-call keys reset, and the command's changes on top; so the fork
+    reports only those as changed. A fork of that fork names its direct source."""
+    src = run["dir"]
+    _, _, meta = training.read_checkpoint(src)
+    source = config_lib.from_dict(TrainConfig, config_lib.with_legacy_defaults(
+        dict(meta["config"])))
+    assert source.ppo.num_envs == 4 and source.ppo.policy_hidden == (16, 16)
+    cfg = training.resolve_same_settings(str(src), overrides=["init.levels=true",
+                                                             "env.rewards.goal_w=0.7"])
+    # The source's settings, which the CPU profile and the defaults would have changed.
+    assert cfg.ppo == source.ppo and cfg.env.terrain == source.env.terrain
+    assert cfg.env.rewards.goal_w == 0.7 and cfg.init.levels and cfg.init.path == str(src)
+    cfg, init = training.prepare_init(cfg)
+    assert init["changes"] == {"env.rewards.goal_w": [source.env.rewards.goal_w, 0.7]}
+    # The flags beat the overrides, as for any new run; a terrain named is a change too.
+    cfg = training.resolve_same_settings(str(src), "gaps", ["seed=4"], timesteps=9000, seed=5)
+    assert (cfg.env.terrain.kind, cfg.seed, cfg.ppo.num_timesteps) == ("gaps", 5, 9000)
+
+    # A source that was itself a fork, last trained under a time budget: neither its
+    # init nor its budget carries over.
+    fork_cfg = dataclasses.replace(source, time_budget_s=460.0, stop_at_pct=30.0,
+                                   init=dataclasses.replace(source.init, path="/elsewhere",
+                                                            levels=True))
+    raw, levels, _ = training.read_checkpoint(src)
+    manager = training._manager(tmp_path / "fork" / "checkpoints")
+    training.save_checkpoint(manager, 11, training.params_from_checkpoint(raw, source, meta),
+                             levels, dict(meta, step=11, config=config_lib.to_dict(fork_cfg)))
+    manager.close()
+    cfg = training.resolve_same_settings(str(tmp_path / "fork"))
+    assert cfg.init == dataclasses.replace(TrainConfig().init, path=str(tmp_path / "fork"))
+    assert (cfg.time_budget_s, cfg.stop_at_pct) == (0.0, 0.0)
+    assert training.prepare_init(cfg)[1]["changes"] == {}  # per-call keys are not changes
+
+    # Another preset cannot be laid over the source's; bad input is one line, exit 2.
+    with pytest.raises(training.UsageError, match="keeps the source run's ablation \\(full\\)"):
+        training.resolve_same_settings(str(src), ablation="no-link")
+    for argv, fragment in (
+            (["--terrain", "flat", "--same-settings", "--run-dir", str(tmp_path / "x")],
+             "add --init-from RUN"),
+            (["--init-from", str(src), "--same-settings", "--ablation", "no-link",
+              "--run-dir", str(tmp_path / "x")], "drop --ablation no-link"),
+            (["--init-from", str(tmp_path / "nowhere"), "--same-settings",
+              "--run-dir", str(tmp_path / "x")], "cannot start from"),
+            (["--init-from", str(src), "--same-settings", "ppo.nonsense=1",
+              "--run-dir", str(tmp_path / "x")], "nonsense"),
+            (["--resume", "--run-dir", str(src), "--ablation", "full"], "drop --ablation")):
+        with pytest.raises(SystemExit) as exc:
+            training.main(argv)
+        assert exc.value.code == 2
+        err = capsys.readouterr().err.strip().splitlines()[-1]
+        assert fragment in err and "Traceback" not in err, err
+    assert not (tmp_path / "x").exists()
+
+
 def test_init_json_records_what_brax_started_from(run: dict, tmp_path: pathlib.Path,
                                                   monkeypatch: pytest.MonkeyPatch) -> None:
     """Real Brax PPO, stopped at its step-0 callback: the parameters it starts training from
