@@ -5,6 +5,8 @@
     python -m mjx_biped.experiments perturbations difficulty main
     python -m mjx_biped.experiments report            # only rewrite results/PAPER.md
     python -m mjx_biped.experiments export --terrain stairs   # results -> policies/stairs
+    python -m mjx_biped.experiments variant --run benchmarks/policies/steps_pathcmd_32M \
+        --name path-command                     # a policy trained otherwise, beside the row
 
 A table is a list of rows; a row names a training preset (presets.py) and how it is
 evaluated (difficulty, perturbation). Rows that share a preset share its trained run, so the
@@ -34,6 +36,12 @@ policy.json with its evaluation records and the commands, walk.png: frames of on
 trial) so `python eval.py policies/<terrain>` works on a fresh clone, and rewrites the table
 between the README's policy markers from every policies/*/policy.json.
 
+`variant --run DIR --name NAME` evaluates any run (a fork with changed settings, say) as the
+row to beat is evaluated (d10, no perturbation, --trials) into
+records/variants/<terrain>__<name>.json, with every env setting it changed from the paper's
+configuration and the steps of each run it was forked from; PAPER.md lists the variants in
+a section of their own, never in a table's cells.
+
 A run that exists is resumed (a run stopped by its time budget continues), one that is
 complete is not trained again, one without a finished checkpoint (its call died before the
 first) is moved aside to <preset>-s<seed>.unfinished-<time>/ and started afresh, and an
@@ -48,6 +56,7 @@ import functools
 import json
 import os
 import pathlib
+import re
 import shutil
 import subprocess
 import sys
@@ -176,6 +185,11 @@ class Layout:
         tag = "" if camera == DEPTH else f"__{camera}"
         return self.root / "records" / (
             f"{kind}__{row.preset}__s{seed}__d{row.difficulty}__p{row.perturb:g}{tag}.json")
+
+    def variant(self, kind: str, name: str) -> pathlib.Path:
+        """A variant's record: beside the tables' records, in a folder of its own, so that
+        no table cell ever reads it."""
+        return self.root / "records" / "variants" / f"{kind}__{name}.json"
 
     def curve(self, kind: str, preset: str, seed: int, camera: str = DEPTH) -> pathlib.Path:
         return self.root / "curves" / f"{kind}-{self._name(preset, seed, camera)}.png"
@@ -486,6 +500,181 @@ def _mean_sps(rows: list[dict]) -> float | None:
 
 
 # --------------------------------------------------------------------------------------
+# Variants: policies trained with settings the paper fixes otherwise.
+
+VARIANT_ROW = TABLES["main"][0]  # judged as the row to beat is: d10, no perturbation
+VARIANT_NAME = re.compile(r"[a-z0-9][a-z0-9_-]*")
+
+
+def variant_changes(cfg: Any) -> dict[str, list]:
+    """{env key: [the paper's value, the variant's]} for each env setting (what the robot
+    observes, is rewarded for, helped and pushed by, the curriculum's rules) in which `cfg`
+    differs from the configuration that the tables train its preset with on a GPU. PPO's
+    settings are left out: the paper gives none of them."""
+    from mjx_biped import config as config_lib, training
+
+    paper = training.resolve_config(cfg.env.terrain.kind, ablation=cfg.ablation, on_cpu=False)
+    return {f"env.{k}": v for k, v in config_lib.changes(paper.env, cfg.env).items()}
+
+
+def _step_dir(path: str, base: pathlib.Path) -> pathlib.Path | None:
+    """The checkpoint step directory an init.path names, here: as recorded, else the longest
+    tail of it that exists under `base` (a path written on another machine, the device's
+    checkout, names the same committed folder); None if neither does."""
+    recorded = pathlib.Path(path)
+    if recorded.is_dir():
+        return recorded
+    parts = recorded.parts
+    for i in range(1, len(parts)):
+        tail = base.joinpath(*parts[i:])
+        if tail.is_dir() and tail.name.isdigit():
+            return tail
+    return None
+
+
+def _relative(path: pathlib.Path, base: pathlib.Path) -> str:
+    """`path` relative to `base` where it lies under it (so a record reads the same on
+    every checkout), else as it is."""
+    try:
+        return str(path.resolve().relative_to(base.resolve()))
+    except ValueError:
+        return str(path)
+
+
+def lineage(run_dir: pathlib.Path, base: pathlib.Path = pathlib.Path(".")) -> list[dict]:
+    """The run and the runs it was forked from (--init-from), the run first: each
+    {"run", "steps", "wall_s"}, the steps and wall-clock it trained up to the checkpoint
+    taken from it (the run's own: its latest). A source that cannot be found here ends the
+    list with {"run": the recorded path, "steps": init.json's from_step, "missing": True}."""
+    from mjx_biped import training
+
+    out: list[dict] = []
+    step_dir: pathlib.Path | None = None
+    run = run_dir
+    while True:
+        if step_dir is None:
+            _, step = training.find_checkpoint(run)
+        else:
+            step = int(step_dir.name)
+        _, _, meta = training.read_checkpoint(step_dir or run)
+        out.append({"run": _relative(run, base), "steps": step,
+                    "wall_s": float(meta.get("wall_s", 0.0))})
+        source = training.load_config(run / "config.json").init.path
+        if not source or len(out) > 32:  # 32: a loop of forks is no lineage
+            return out
+        step_dir = _step_dir(source, base)
+        if step_dir is None:
+            init = run / "init.json"
+            steps = json.loads(init.read_text()).get("from_step") if init.exists() else None
+            out.append({"run": source, "steps": steps, "missing": True})
+            return out
+        run = step_dir.parent.parent
+
+
+def evaluate_variant(layout: Layout, run_dir: pathlib.Path, name: str, seed: int, trials: int,
+                     command: str, say: Callable[[str], None]) -> dict:
+    """Evaluate `run_dir` as the row to beat is evaluated and write its variant record: the
+    numbers beside the paper's row, the settings it changed from the paper's, and the steps
+    of every run it was forked from. A record for the same checkpoint and trials is kept."""
+    from mjx_biped import training
+
+    policy, cfg = evaluation.load_policy(str(run_dir))
+    kind = cfg.env.terrain.kind
+    _, step = training.find_checkpoint(run_dir)
+    out = layout.variant(kind, name)
+    if out.exists():
+        old = json.loads(out.read_text())
+        if (old.get("run"), old.get("env_steps"), old.get("trials")) == (str(run_dir), step,
+                                                                         trials):
+            return old
+    row = VARIANT_ROW
+    env = evaluation.eval_env_for(cfg, row.difficulty)
+    result = evaluation.evaluate(policy, env, trials=trials, difficulty=row.difficulty,
+                                 perturb=row.perturb, seed=seed)
+    _, levels, meta = training.read_checkpoint(run_dir)
+    runs = lineage(run_dir)
+    record = {
+        "variant": name, "label": row.label, "terrain": kind, "preset": cfg.ablation,
+        "seed": seed, "difficulty": row.difficulty, "perturb": row.perturb, "trials": trials,
+        "distance_pct": result["distance_pct"], "distance_pct_ci95": result["distance_pct_ci95"],
+        "success_rate": result["success_rate"], "fall_rate": result["fall_rate"],
+        "fall_pit_rate": result["fall_pit_rate"], "fall_leg_rate": result["fall_leg_rate"],
+        "histogram": result["histogram"],
+        "paper_distance_pct": PAPER[row.label][kind],
+        "changes": variant_changes(cfg),
+        "run": str(run_dir), "env_steps": step, "lineage": runs,
+        "lineage_env_steps": sum(r["steps"] or 0 for r in runs),
+        "lineage_complete": not any(r.get("missing") for r in runs),
+        "train_wall_s": float(meta.get("wall_s", 0.0)),
+        "train_curriculum": train_curriculum(levels),
+        "num_envs": cfg.ppo.num_envs, "depth": cfg.env.depth.enabled,
+        "card": training.device_kind(),
+        "train_cards": meta.get("cards", [training.UNRECORDED_CARD]), "commit": commit_id(),
+        "date": datetime.date.today().isoformat(), "command": command,
+        "eval_command": (f"python eval.py {run_dir} --difficulty {row.difficulty} --trials "
+                         f"{trials} --seed {seed}"),
+    }
+    _write_json(out, record)
+    say(f"{kind} variant {name}: {record['distance_pct']:.1f}% (the paper's {row.label}: "
+        f"{record['paper_distance_pct']}) after {record['lineage_env_steps']:,} steps over "
+        f"{len(runs)} run(s)")
+    return record
+
+
+def load_variants(layout: Layout) -> list[dict]:
+    folder = layout.root / "records" / "variants"
+    return ([json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))]
+            if folder.is_dir() else [])
+
+
+def _setting_text(key: str, value: Any) -> str:
+    """One changed setting as a KEY=VALUE word would give it ("env.path_obs.lookahead=0,0.5,1")."""
+    if isinstance(value, bool):
+        value = str(value).lower()
+    elif isinstance(value, list):
+        value = ",".join(f"{v:g}" if isinstance(v, float) else str(v) for v in value) or "()"
+    elif isinstance(value, float):
+        value = f"{value:g}"
+    return f"{key}={value}"
+
+
+def render_variants(variants: list[dict]) -> list[str]:
+    """PAPER.md's variants section (no lines when there are none)."""
+    if not variants:
+        return []
+    lines = [
+        f"## Beyond the paper: variants ({VARIANT_ROW.label}, d{VARIANT_ROW.difficulty}, no "
+        "perturbation)", "",
+        "Policies trained with settings the paper fixes otherwise, each judged as the row to",
+        "beat is (`python -m mjx_biped.experiments variant --run DIR --name NAME`). They are",
+        "not reproductions: the tables above keep the paper's configuration. `changed` lists",
+        "every env setting that differs from the configuration the tables train (PPO's",
+        "settings aside: the paper gives none); `env steps` sums the run and every run it was",
+        "forked from (`--init-from`), which also trained its networks.", "",
+        "| terrain | variant | ours | the paper's row | changed | env steps (runs) |",
+        "| --- | --- | --- | --- | --- | --- |"]
+    for r in variants:
+        lo, hi = r["distance_pct_ci95"]
+        changed = ", ".join(f"`{_setting_text(k, v[1])}`" for k, v in r["changes"].items())
+        steps = f"{r['lineage_env_steps']:,} ({len(r['lineage'])})" + (
+            "" if r.get("lineage_complete", True) else ", a source missing")
+        lines.append(f"| {r['terrain']} | {r['variant']} | {r['distance_pct']:.1f} "
+                     f"[{lo:.1f}, {hi:.1f}]{_marks([r])} | {r['paper_distance_pct']:g} | "
+                     f"{changed or 'nothing'} | {steps} |")
+    lines += ["", "| terrain | variant | seed | camera | envs | trials | run (its steps) | "
+              "forked from (steps) | cards (train / eval) | commit | date | command |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in variants:
+        sources = "; ".join(f"{s['run']} ({s['steps']:,})" if s.get("steps") is not None
+                            else f"{s['run']} (?)" for s in r["lineage"][1:]) or "-"
+        lines.append(f"| {r['terrain']} | {r['variant']} | {r['seed']} | {_camera(r)} | "
+                     f"{r.get('num_envs', '-')} | {r['trials']} | {r['run']} "
+                     f"({r['env_steps']:,}) | {sources} | {_cards(r)} | {r['commit']} | "
+                     f"{r['date']} | `{r['command']}` |")
+    return lines + [""]
+
+
+# --------------------------------------------------------------------------------------
 # The report.
 
 
@@ -544,7 +733,7 @@ def _cards(record: dict) -> str:
     return f"{trained} / {record['card']}"
 
 
-def render_report(records: list[dict]) -> str:
+def render_report(records: list[dict], variants: list[dict] | None = None) -> str:
     """PAPER.md: each table with our numbers beside the paper's, then every record's details."""
     kinds = terrain.TERRAINS
     lines = [
@@ -580,6 +769,7 @@ def render_report(records: list[dict]) -> str:
                 cells.append(f"{_cell(mine)} ({PAPER[row.label][kind]:g})")
             lines.append(f"| {row.label} | " + " | ".join(cells) + " |")
         lines.append("")
+    lines += render_variants(variants or [])
     lines += ["## How each number was made", "",
               "| terrain | preset | seed | camera | envs | eval | trials | env steps | "
               "train wall-clock | train steps/s | cards (train / eval) | commit | date | command |",
@@ -603,7 +793,7 @@ def render_report(records: list[dict]) -> str:
 
 
 def write_report(layout: Layout) -> pathlib.Path:
-    text = render_report(load_records(layout))
+    text = render_report(load_records(layout), load_variants(layout))
     layout.root.mkdir(parents=True, exist_ok=True)
     tmp = layout.paper.with_name(f".{layout.paper.name}.tmp-{os.getpid()}")
     tmp.write_text(text)
@@ -825,7 +1015,8 @@ def build_parser() -> Any:
         epilog=__doc__.split("\n\n", 1)[1])
     parser.add_argument("tables", nargs="*", metavar="TABLE",
                         help=f"{', '.join(TABLE_NAMES)}, or report (only rewrite PAPER.md), or "
-                             "export (copy trained policies to --policies)")
+                             "export (copy trained policies to --policies), or variant "
+                             "(evaluate --run as --name)")
     parser.add_argument("--terrain", nargs="+", choices=terrain.TERRAINS,
                         default=list(terrain.TERRAINS), help="terrains (default: all five)")
     parser.add_argument("--seeds", nargs="+", type=int, default=[0], help="seeds (default 0)")
@@ -848,6 +1039,10 @@ def build_parser() -> Any:
     parser.add_argument("--no-frames", action="store_true",
                         help="export: render no walk.png (it needs OpenGL); the old one "
                              "stays if it shows the same parameters")
+    parser.add_argument("--run", default=None, metavar="DIR",
+                        help="variant: the run directory to evaluate")
+    parser.add_argument("--name", default=None, metavar="NAME",
+                        help="variant: its name in PAPER.md (lower case, digits, - and _)")
     parser.add_argument("--no-train", action="store_true",
                         help="evaluate the runs that exist, train nothing")
     # For --help only: main takes the KEY=VALUE words out of argv before parsing.
@@ -882,6 +1077,10 @@ def main(argv: list[str] | None = None) -> int:
         camera = named_camera(overrides)  # None: every camera present (export: depth first)
     except ValueError as e:
         parser.error(str(e))
+    if "variant" in tables:
+        return _variant_main(parser, args, tables, overrides, layout, argv)
+    if args.run is not None or args.name is not None:
+        parser.error("--run and --name belong to variant")
     if "export" in tables:
         if tables != ["export"]:
             parser.error("export stands alone: evaluate first (e.g. main --no-train), then "
@@ -959,6 +1158,42 @@ def main(argv: list[str] | None = None) -> int:
                     for row in (r for r in rows if r.preset == preset):
                         evaluate_row(layout, kind, row, seed, cam, args.trials, command, say)
                 release_compiled()
+    print(f"wrote {write_report(layout)}")
+    return 0
+
+
+def _variant_main(parser: Any, args: Any, tables: list[str], overrides: list[str],
+                  layout: Layout, argv: list[str]) -> int:
+    """`variant --run DIR --name NAME`: every input checked before the evaluation."""
+    from mjx_biped import training
+
+    if tables != ["variant"]:
+        parser.error("variant stands alone: evaluate one run per call")
+    if overrides:
+        parser.error("variant evaluates the run as it was trained; drop "
+                     + " ".join(overrides))
+    if args.run is None or args.name is None:
+        parser.error("variant needs --run DIR (the run to evaluate) and --name NAME")
+    if not VARIANT_NAME.fullmatch(args.name):
+        parser.error(f"--name {args.name!r}: lower-case letters, digits, - and _ only "
+                     "(it names a file)")
+    run_dir = pathlib.Path(args.run)
+    try:
+        training.find_checkpoint(run_dir)
+        cfg = training.load_config(run_dir / "config.json")
+    except evaluation.CheckpointError as e:
+        parser.error(f"--run: {e}")
+    if len(args.seeds) != 1:
+        parser.error("variant evaluates with one seed: give one --seeds value")
+
+    def say(line: str) -> None:
+        print(line, file=sys.stderr, flush=True)
+
+    terrains = set(args.terrain)
+    if terrains != set(terrain.TERRAINS) and cfg.env.terrain.kind not in terrains:
+        parser.error(f"--run trains {cfg.env.terrain.kind}, not {' '.join(args.terrain)}")
+    evaluate_variant(layout, run_dir, args.name, args.seeds[0], args.trials,
+                     "python -m mjx_biped.experiments " + " ".join(argv), say)
     print(f"wrote {write_report(layout)}")
     return 0
 

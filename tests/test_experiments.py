@@ -5,6 +5,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import pathlib
 
@@ -452,3 +453,134 @@ def test_the_commit_is_dirty_only_where_the_code_differs(tmp_path: pathlib.Path,
     (tmp_path / "mjx_biped" / "new.py").unlink()
     (tmp_path / "mjx_biped" / "env.py").write_text("x = 2\n")
     assert commit() == head + "-dirty"
+
+
+# ---- variants: policies trained otherwise, beside the row to beat --------------------------
+
+REPO = pathlib.Path(__file__).resolve().parent.parent
+PATHCMD = REPO / "benchmarks/policies/steps_pathcmd_32M"
+
+
+def test_a_variants_lineage_and_changes_from_the_committed_forks() -> None:
+    """The committed path-command fork: five runs back to the full preset's, found here
+    although their init.path names the device's checkout; and the eight env settings it
+    changed from the paper's (the full preset's own run changed none)."""
+    from mjx_biped import training
+
+    runs = experiments.lineage(PATHCMD, base=REPO)
+    names = ("steps_pathcmd_32M", "steps_linerew_36M", "steps_line_23M", "steps_push_38M",
+             "steps_streak2_34M", "steps_43M")
+    assert [r["run"] for r in runs] == [f"benchmarks/policies/{n}" for n in names]
+    assert [r["steps"] for r in runs] == [31_948_800, 36_208_640, 23_429_120, 38_338_560,
+                                          34_078_720, 43_253_760]
+    assert not any(r.get("missing") for r in runs) and all(r["wall_s"] > 800 for r in runs)
+    changes = experiments.variant_changes(training.load_config(PATHCMD / "config.json"))
+    assert changes["env.path_obs.lookahead"] == [[], [0.0, 0.5, 1.0]]
+    assert changes["env.rewards.line_w"] == [0.0, 0.2]
+    assert set(changes) == {
+        "env.path_obs.lookahead", "env.rewards.line_w", "env.guide.max_push",
+        "env.curriculum.successes_to_advance", "env.guide.base_kp_lin", "env.guide.base_kd_lin",
+        "env.guide.base_kp_rot", "env.guide.base_kd_rot"}
+    full = training.load_config(REPO / "benchmarks/policies/steps_43M/config.json")
+    assert experiments.variant_changes(full) == {}
+
+
+def test_a_lineage_finds_a_moved_source_and_says_when_one_is_missing(
+        tmp_path: pathlib.Path) -> None:
+    from mjx_biped import training
+    from mjx_biped.config import TrainConfig
+
+    def run(name: str, step: int, source: str = "") -> pathlib.Path:
+        folder = tmp_path / name
+        fake_checkpoint(folder / "checkpoints", step)
+        cfg = TrainConfig()
+        cfg = dataclasses.replace(cfg, init=dataclasses.replace(cfg.init, path=source))
+        training.save_config(cfg, folder / "config.json")
+        return folder
+
+    run("src", 5)
+    fork = run("fork", 10, "/another/machine/checkout/src/checkpoints/000000000005")
+    assert [(r["run"], r["steps"]) for r in experiments.lineage(fork, base=tmp_path)] == [
+        ("fork", 10), ("src", 5)]
+    lost = run("lost", 7, "/another/machine/gone/checkpoints/000000000003")
+    (lost / "init.json").write_text(json.dumps({"from_step": 3}))
+    assert experiments.lineage(lost, base=tmp_path)[1] == {
+        "run": "/another/machine/gone/checkpoints/000000000003", "steps": 3, "missing": True}
+
+
+def _variant(pct: float, complete: bool = True) -> dict:
+    return dict(_record("steps", "full", 0, pct), variant="path-command", paper_distance_pct=60.5,
+                changes={"env.path_obs.lookahead": [[], [0.0, 0.5, 1.0]],
+                         "env.depth.enabled": [True, False], "env.rewards.line_w": [0.0, 0.2]},
+                run="benchmarks/policies/x", lineage=[
+                    {"run": "benchmarks/policies/x", "steps": 30},
+                    {"run": "benchmarks/policies/y", "steps": 12 if complete else None}],
+                lineage_env_steps=42, lineage_complete=complete,
+                train_curriculum={"stages": {"3": 1.0}, "perturb_mean": 64.0})
+
+
+def test_the_report_lists_variants_apart_from_the_tables() -> None:
+    records = [_record("stairs", "full", 0, 61.2)]
+    plain = experiments.render_report(records)
+    assert "Beyond the paper" not in plain
+    text = experiments.render_report(records, [_variant(28.3), _variant(9.0, complete=False)])
+    # The tables are as without the variants: the steps cell stays empty.
+    assert text.split("## Beyond the paper")[0] == plain.split("## How each number")[0]
+    section = text.split("## Beyond the paper")[1].split("## How each number")[0]
+    rows = [line for line in section.splitlines() if line.startswith("| steps | path-command")]
+    assert rows[0] == ("| steps | path-command | 28.3 [27.3, 29.3] stage 3 at 64 N | 60.5 | "
+                       "`env.path_obs.lookahead=0,0.5,1`, `env.depth.enabled=false`, "
+                       "`env.rewards.line_w=0.2` | 42 (2) |")
+    assert rows[1].endswith("| 42 (2), a source missing |")
+    assert "benchmarks/policies/y (12)" in rows[2] and "benchmarks/policies/y (?)" in rows[3]
+
+
+def test_evaluate_variant_writes_its_record_once(tmp_path: pathlib.Path,
+                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    """The record holds the evaluation (as the row to beat is run: d10, no push), the
+    changes and the lineage; the same checkpoint and trials again is not re-evaluated."""
+    from mjx_biped import evaluation
+
+    calls = []
+
+    def fake_evaluate(policy, env, trials, difficulty, perturb, seed):
+        calls.append((trials, difficulty, perturb, seed))
+        return {"distance_pct": 40.0, "distance_pct_ci95": [35.0, 45.0], "success_rate": 0.1,
+                "fall_rate": 0.9, "fall_pit_rate": 0.5, "fall_leg_rate": 0.1,
+                "histogram": [1] * 10}
+
+    monkeypatch.setattr(evaluation, "evaluate", fake_evaluate)
+    run_dir = REPO / "benchmarks/policies/flat_cpu_path_command"
+    layout = experiments.Layout(tmp_path)
+    record = experiments.evaluate_variant(layout, run_dir, "cmd", 3, 8, "python -m x", print)
+    assert calls == [(8, 10, 0.0, 3)]
+    saved = json.loads(layout.variant("flat", "cmd").read_text())
+    assert saved == record and saved["distance_pct"] == 40.0 and saved["paper_distance_pct"] == 99.9
+    assert saved["changes"]["env.depth.enabled"] == [True, False]
+    assert saved["lineage_env_steps"] == saved["env_steps"] == 3_865_600
+    experiments.evaluate_variant(layout, run_dir, "cmd", 3, 8, "python -m x", print)
+    assert len(calls) == 1
+    experiments.write_report(layout)
+    assert "| flat | cmd | 40.0 [35.0, 45.0]" in layout.paper.read_text()
+    assert not list((tmp_path / "records").glob("*.json"))  # no table cell reads it
+
+
+def test_variant_bad_input_exits_2_and_writes_nothing(tmp_path: pathlib.Path, capsys) -> None:
+    run = str(PATHCMD)
+    for argv, words in (
+            (["variant"], ["needs --run DIR"]),
+            (["variant", "--run", str(tmp_path / "nowhere"), "--name", "x"],
+             ["--run:", "no such run"]),
+            (["variant", "--run", run, "--name", "Path Cmd"], ["lower-case"]),
+            (["variant", "main", "--run", run, "--name", "x"], ["stands alone"]),
+            (["variant", "--run", run, "--name", "x", "env.rewards.line_w=0"], ["drop"]),
+            (["variant", "--run", run, "--name", "x", "--terrain", "gaps"],
+             ["trains steps, not gaps"]),
+            (["variant", "--run", run, "--name", "x", "--seeds", "0", "1"], ["one --seeds"]),
+            (["main", "--run", run], ["belong to variant"])):
+        with pytest.raises(SystemExit) as info:
+            experiments.main([*argv, "--results", str(tmp_path / "r")])
+        assert info.value.code == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and all(w in err[0] for w in words), err
+    assert not (tmp_path / "r").exists()
