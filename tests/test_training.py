@@ -1060,3 +1060,20 @@ def test_init_json_records_what_brax_started_from(run: dict, tmp_path: pathlib.P
     assert record["changes"] == {"seed": [0, 3]}
     saved = training.load_config(tmp_path / "fine" / "config.json")
     assert saved.init.path == cfg.init.path and saved.seed == 3
+
+
+def test_same_settings_restates_the_committed_forks_settings() -> None:
+    """RESULTS' foothold fork, written with --same-settings, is key for key the long command
+    that restates every setting of the path-command run (no GPU needed to check it)."""
+    source = str(pathlib.Path(__file__).parent.parent / "benchmarks/policies/steps_pathcmd_32M")
+    short = training.resolve_same_settings(
+        source, overrides=["init.levels=true", "env.rewards.foothold_w=-0.2", "num_evals=15"],
+        timesteps=30_000_000)
+    long = training.resolve_config("steps", [
+        f"init.path={source}", "init.levels=true", "env.path_obs.lookahead=0,0.5,1",
+        "env.curriculum.successes_to_advance=2", "env.guide.max_push=0.05",
+        "env.guide.base_kp_lin=0,750,4000", "env.guide.base_kd_lin=500,100,300",
+        "env.guide.base_kp_rot=400,400,100", "env.guide.base_kd_rot=40,40,10",
+        "env.rewards.line_w=0.2", "env.rewards.foothold_w=-0.2", "ppo.num_envs=256",
+        "num_evals=15"], timesteps=30_000_000, on_cpu=False)
+    assert config_lib.changes(long, short) == {}
