@@ -518,18 +518,18 @@ def variant_changes(cfg: Any) -> dict[str, list]:
 
 
 def _step_dir(path: str, base: pathlib.Path) -> pathlib.Path | None:
-    """The checkpoint step directory an init.path names, here: as recorded, else the longest
-    tail of it that exists under `base` (a path written on another machine, the device's
-    checkout, names the same committed folder); None if neither does."""
+    """The checkpoint step directory an init.path names, here: the longest tail of it (run,
+    checkpoints, step at least) that exists under `base`, else the path as recorded; None if
+    neither exists. The tail first: a path written on another checkout (the device's) names
+    the same committed folder, and this checkout's copy is the one its records should name,
+    even where the other checkout also exists on this machine."""
     recorded = pathlib.Path(path)
-    if recorded.is_dir():
-        return recorded
     parts = recorded.parts
-    for i in range(1, len(parts)):
+    for i in range(len(parts) - 2):
         tail = base.joinpath(*parts[i:])
         if tail.is_dir() and tail.name.isdigit():
             return tail
-    return None
+    return recorded if recorded.is_dir() else None
 
 
 def _relative(path: pathlib.Path, base: pathlib.Path) -> str:

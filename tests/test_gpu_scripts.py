@@ -70,9 +70,10 @@ def _run(script: str, env: dict[str, str], args: list[str], cwd: pathlib.Path,
 
 def _check_train(argv: list[str]) -> None:
     args = training.build_parser().parse_intermixed_args(argv)
-    assert args.ablation in training.ABLATIONS
+    ablation = args.ablation or "full"  # train.py's default (None: not given)
+    assert ablation in training.ABLATIONS
     training.resolve_config(args.terrain, args.overrides, args.num_envs, args.timesteps,
-                            args.seed, args.ablation, on_cpu=False)
+                            args.seed, ablation, on_cpu=False)
 
 
 def _check_experiments(argv: list[str]) -> None:
@@ -191,8 +192,8 @@ def test_train_call_forks_then_packs_the_latest_checkpoint(
     assert args.run_dir == "results-fork/runs/steps/streak2-s0" and args.no_progress
     assert args.time_budget == 440 and args.init_from == "benchmarks/policies/steps_43M"
     cfg = training.resolve_config(args.terrain, ["init.path=x"] + args.overrides,
-                                  args.num_envs, args.timesteps, args.seed, args.ablation,
-                                  on_cpu=False)
+                                  args.num_envs, args.timesteps, args.seed,
+                                  args.ablation or "full", on_cpu=False)
     assert cfg.env.curriculum.successes_to_advance == 2 and cfg.init.levels
     eargs = evaluation.build_parser().parse_args(ev[1:])
     assert eargs.trials == 128 and ev[1] == "results-fork/runs/steps/streak2-s0"
