@@ -525,7 +525,7 @@ def _step_dir(path: str, base: pathlib.Path) -> pathlib.Path | None:
     even where the other checkout also exists on this machine."""
     recorded = pathlib.Path(path)
     parts = recorded.parts
-    for i in range(len(parts) - 2):
+    for i in range(1 if recorded.is_absolute() else 0, len(parts) - 2):  # "/" is no tail
         tail = base.joinpath(*parts[i:])
         if tail.is_dir() and tail.name.isdigit():
             return tail
