@@ -11,6 +11,11 @@
 #     bash benchmarks/gpu_train.sh --terrain steps --init-from benchmarks/policies/steps_43M \
 #     init.levels=true env.curriculum.successes_to_advance=2 --timesteps 60000000 \
 #     ppo.num_envs=256 num_evals=30
+#   ... or a fork that keeps every setting of its source but the ones named (train.py
+#   --same-settings; without it a fork takes the defaults and must restate them all):
+#   RESULTS=results-steps-foothold RUN=steps/foothold-s0 ... bash benchmarks/gpu_train.sh \
+#     --init-from benchmarks/policies/steps_pathcmd_32M --same-settings init.levels=true \
+#     env.rewards.foothold_w=-0.2 --timesteps 30000000 num_evals=15
 #   ... the next call, with RESULTS carried: bash benchmarks/gpu_train.sh --resume
 #   ... or on a fresh checkout, from the run as committed (no results folder carried):
 #   SEED_FROM=benchmarks/policies/steps_linerew_36M RESULTS=... RUN=... bash benchmarks/gpu_train.sh --resume
