@@ -543,8 +543,8 @@ def _relative(path: pathlib.Path, base: pathlib.Path) -> str:
 
 def lineage(run_dir: pathlib.Path, base: pathlib.Path = pathlib.Path(".")) -> list[dict]:
     """The run and the runs it was forked from (--init-from), the run first: each
-    {"run", "steps", "wall_s"}, the steps and wall-clock it trained up to the checkpoint
-    taken from it (the run's own: its latest). A source that cannot be found here ends the
+    {"run", "steps", "wall_s", "cards"}, the steps, wall-clock and cards it trained with up
+    to the checkpoint taken from it (the run's own: its latest). A source that cannot be found here ends the
     list with {"run": the recorded path, "steps": init.json's from_step, "missing": True}."""
     from mjx_biped import training
 
@@ -558,7 +558,8 @@ def lineage(run_dir: pathlib.Path, base: pathlib.Path = pathlib.Path(".")) -> li
             step = int(step_dir.name)
         _, _, meta = training.read_checkpoint(step_dir or run)
         out.append({"run": _relative(run, base), "steps": step,
-                    "wall_s": float(meta.get("wall_s", 0.0))})
+                    "wall_s": float(meta.get("wall_s", 0.0)),
+                    "cards": list(meta.get("cards", [training.UNRECORDED_CARD]))})
         source = training.load_config(run / "config.json").init.path
         if not source or len(out) > 32:  # 32: a loop of forks is no lineage
             return out
@@ -586,6 +587,12 @@ def evaluate_variant(layout: Layout, run_dir: pathlib.Path, name: str, seed: int
         old = json.loads(out.read_text())
         if (old.get("run"), old.get("env_steps"), old.get("trials")) == (str(run_dir), step,
                                                                          trials):
+            if any("cards" not in r for r in old["lineage"] if not r.get("missing")):
+                # A record from before the lineage's cards: add them (no evaluation needed).
+                old["lineage"] = lineage(run_dir)
+                old["train_cards"] = _lineage_cards(old["lineage"])
+                old["lineage_wall_s"] = sum(r.get("wall_s", 0.0) for r in old["lineage"])
+                _write_json(out, old)
             return old
     row = VARIANT_ROW
     env = evaluation.eval_env_for(cfg, row.difficulty)
@@ -605,11 +612,12 @@ def evaluate_variant(layout: Layout, run_dir: pathlib.Path, name: str, seed: int
         "run": str(run_dir), "env_steps": step, "lineage": runs,
         "lineage_env_steps": sum(r["steps"] or 0 for r in runs),
         "lineage_complete": not any(r.get("missing") for r in runs),
+        "lineage_wall_s": sum(r.get("wall_s", 0.0) for r in runs),
         "train_wall_s": float(meta.get("wall_s", 0.0)),
         "train_curriculum": train_curriculum(levels),
         "num_envs": cfg.ppo.num_envs, "depth": cfg.env.depth.enabled,
         "card": training.device_kind(),
-        "train_cards": meta.get("cards", [training.UNRECORDED_CARD]), "commit": commit_id(),
+        "train_cards": _lineage_cards(runs), "commit": commit_id(),
         "date": datetime.date.today().isoformat(), "command": command,
         "eval_command": (f"python eval.py {run_dir} --difficulty {row.difficulty} --trials "
                          f"{trials} --seed {seed}"),
@@ -619,6 +627,14 @@ def evaluate_variant(layout: Layout, run_dir: pathlib.Path, name: str, seed: int
         f"{record['paper_distance_pct']}) after {record['lineage_env_steps']:,} steps over "
         f"{len(runs)} run(s)")
     return record
+
+
+def _lineage_cards(runs: list[dict]) -> list[str]:
+    """Every card that trained a lineage's runs, each once, the earliest run's first."""
+    cards: list[str] = []
+    for r in reversed(runs):
+        cards += [c for c in r.get("cards", []) if c not in cards]
+    return cards
 
 
 def load_variants(layout: Layout) -> list[dict]:
@@ -662,14 +678,17 @@ def render_variants(variants: list[dict]) -> list[str]:
                      f"[{lo:.1f}, {hi:.1f}]{_marks([r])} | {r['paper_distance_pct']:g} | "
                      f"{changed or 'nothing'} | {steps} |")
     lines += ["", "| terrain | variant | seed | camera | envs | trials | run (its steps) | "
-              "forked from (steps) | cards (train / eval) | commit | date | command |",
-              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+              "forked from (steps) | train wall-clock (all runs) | cards (train / eval) | "
+              "commit | date | command |",
+              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in variants:
         sources = "; ".join(f"{s['run']} ({s['steps']:,})" if s.get("steps") is not None
                             else f"{s['run']} (?)" for s in r["lineage"][1:]) or "-"
         lines.append(f"| {r['terrain']} | {r['variant']} | {r['seed']} | {_camera(r)} | "
                      f"{r.get('num_envs', '-')} | {r['trials']} | {r['run']} "
-                     f"({r['env_steps']:,}) | {sources} | {_cards(r)} | {r['commit']} | "
+                     f"({r['env_steps']:,}) | {sources} | "
+                     f"{r.get('lineage_wall_s', r['train_wall_s']) / 60:.1f} min | "
+                     f"{_cards(r)} | {r['commit']} | "
                      f"{r['date']} | `{r['command']}` |")
     return lines + [""]
 

@@ -474,6 +474,9 @@ def test_a_variants_lineage_and_changes_from_the_committed_forks() -> None:
     assert [r["steps"] for r in runs] == [31_948_800, 36_208_640, 23_429_120, 38_338_560,
                                           34_078_720, 43_253_760]
     assert not any(r.get("missing") for r in runs) and all(r["wall_s"] > 800 for r in runs)
+    # The cards of every run (H100s and H200s both), each named once in the record.
+    assert runs[0]["cards"] == ["NVIDIA H200"] and runs[-1]["cards"][0].startswith("NVIDIA H")
+    assert {"NVIDIA H200"} < set(experiments._lineage_cards(runs))
     changes = experiments.variant_changes(training.load_config(PATHCMD / "config.json"))
     assert changes["env.path_obs.lookahead"] == [[], [0.0, 0.5, 1.0]]
     assert changes["env.rewards.line_w"] == [0.0, 0.2]
