@@ -410,11 +410,7 @@ def evaluate_row(layout: Layout, kind: str, row: Row, seed: int, camera: str, tr
     record = {
         "label": row.label, "terrain": kind, "preset": row.preset, "seed": seed,
         "difficulty": row.difficulty, "perturb": row.perturb, "trials": trials,
-        "distance_pct": result["distance_pct"], "distance_pct_ci95": result["distance_pct_ci95"],
-        "success_rate": result["success_rate"], "fall_rate": result["fall_rate"],
-        "fall_pit_rate": result["fall_pit_rate"],
-        "fall_leg_rate": result["fall_leg_rate"],
-        "histogram": result["histogram"],
+        **_result_fields(result),
         "paper_distance_pct": PAPER.get(row.label, {}).get(kind),
         "env_steps": step, "train_wall_s": float(meta.get("wall_s", 0.0)),
         "train_steps_per_s": _mean_sps(metrics),
@@ -438,6 +434,15 @@ def evaluate_row(layout: Layout, kind: str, row: Row, seed: int, camera: str, tr
     say(f"{kind} {row.label} ({camera}): {record['distance_pct']:.1f}% (paper "
         f"{record['paper_distance_pct']}) after {step:,} steps")
     return record
+
+
+# The numbers of an evaluation (evaluation.evaluate) that a record keeps.
+RESULT_FIELDS = ("distance_pct", "distance_pct_ci95", "success_rate", "fall_rate",
+                 "fall_pit_rate", "fall_leg_rate", "histogram")
+
+
+def _result_fields(result: dict) -> dict:
+    return {k: result[k] for k in RESULT_FIELDS}
 
 
 def train_curriculum(levels: dict | None) -> dict | None:
@@ -544,8 +549,9 @@ def _relative(path: pathlib.Path, base: pathlib.Path) -> str:
 def lineage(run_dir: pathlib.Path, base: pathlib.Path = pathlib.Path(".")) -> list[dict]:
     """The run and the runs it was forked from (--init-from), the run first: each
     {"run", "steps", "wall_s", "cards"}, the steps, wall-clock and cards it trained with up
-    to the checkpoint taken from it (the run's own: its latest). A source that cannot be found here ends the
-    list with {"run": the recorded path, "steps": init.json's from_step, "missing": True}."""
+    to the checkpoint taken from it (the run's own: its latest). A source that cannot be
+    found here ends the list with {"run": the recorded path, "steps": init.json's from_step,
+    "missing": True}."""
     from mjx_biped import training
 
     out: list[dict] = []
@@ -603,10 +609,7 @@ def evaluate_variant(layout: Layout, run_dir: pathlib.Path, name: str, seed: int
     record = {
         "variant": name, "label": row.label, "terrain": kind, "preset": cfg.ablation,
         "seed": seed, "difficulty": row.difficulty, "perturb": row.perturb, "trials": trials,
-        "distance_pct": result["distance_pct"], "distance_pct_ci95": result["distance_pct_ci95"],
-        "success_rate": result["success_rate"], "fall_rate": result["fall_rate"],
-        "fall_pit_rate": result["fall_pit_rate"], "fall_leg_rate": result["fall_leg_rate"],
-        "histogram": result["histogram"],
+        **_result_fields(result),
         "paper_distance_pct": PAPER[row.label][kind],
         "changes": variant_changes(cfg),
         "run": str(run_dir), "env_steps": step, "lineage": runs,

@@ -164,14 +164,23 @@ PER_CALL_KEYS = ("time_budget_s", "stop_at_pct", "devices")
 def source_config(init_path: str | pathlib.Path) -> TrainConfig:
     """The config that the checkpoint `init_path` (as --init-from takes it) was trained with:
     its metadata's, keys it predates at the values runs had then (config.LEGACY_DEFAULTS)."""
+    return _read_source(init_path)[3]
+
+
+def _read_source(init_path: str | pathlib.Path, named: str | pathlib.Path | None = None
+                 ) -> tuple[dict, dict, dict, TrainConfig]:
+    """(params state dict, levels, metadata, config) of the checkpoint a fork starts from;
+    UsageError naming `named` (default `init_path`: what the user gave) if it cannot be
+    read."""
+    named = init_path if named is None else named
     try:
-        _, _, meta = read_checkpoint(init_path)
-        return config_lib.from_dict(TrainConfig, config_lib.with_legacy_defaults(
-            dict(meta["config"])))
+        raw, levels, meta = read_checkpoint(init_path)
+        return raw, levels, meta, config_lib.from_dict(
+            TrainConfig, config_lib.with_legacy_defaults(dict(meta["config"])))
     except CheckpointError as e:
-        raise UsageError(f"cannot start from {init_path}: {e}") from None
+        raise UsageError(f"cannot start from {named}: {e}") from None
     except (ValueError, TypeError, KeyError) as e:
-        raise UsageError(f"cannot start from {init_path}: its config is unreadable: {e}") from None
+        raise UsageError(f"cannot start from {named}: its config is unreadable: {e}") from None
 
 
 def resolve_same_settings(init_path: str, terrain_kind: str | None = None,
@@ -1004,14 +1013,10 @@ def prepare_init(cfg: TrainConfig) -> tuple[TrainConfig, dict | None]:
         return cfg, None
     try:
         directory, step = find_checkpoint(i.path)
-        step_dir = next(c for c in directory.iterdir() if c.name.isdigit() and int(c.name) == step)
-        raw, levels, meta = read_checkpoint(step_dir)
-        source = config_lib.from_dict(TrainConfig, config_lib.with_legacy_defaults(
-            dict(meta["config"])))
     except CheckpointError as e:
         raise UsageError(f"cannot start from {i.path}: {e}") from None
-    except (ValueError, TypeError, KeyError) as e:
-        raise UsageError(f"cannot start from {i.path}: its config is unreadable: {e}") from None
+    step_dir = next(c for c in directory.iterdir() if c.name.isdigit() and int(c.name) == step)
+    raw, levels, meta, source = _read_source(step_dir, named=i.path)
     path = step_dir.absolute()
     cfg = dataclasses.replace(cfg, init=dataclasses.replace(i, path=str(path)))
     changes = {k: v for k, v in config_lib.changes(source, cfg).items()
@@ -1635,7 +1640,7 @@ run directory (default runs/<terrain>-<timestamp>):
   init.json records the checkpoint taken and every setting changed from its run.
   With --same-settings the new run starts from the settings that checkpoint was trained
   with (not the defaults, the CPU profile or a preset) and the command's changes on top:
-    python train.py --init-from runs/steps-A --same-settings init.levels=true \
+    python train.py --init-from runs/steps-A --same-settings init.levels=true \\
       env.rewards.foothold_w=-0.2
 
 several accelerators (README "Scaling out"):
