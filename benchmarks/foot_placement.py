@@ -139,15 +139,8 @@ def summary(result: dict) -> dict:
 def main(argv: list[str] | None = None) -> int:
     from throughput import run_meta, write_json
 
-    parser = evaluation.argument_parser(prog="foot_placement.py",
-                                        description=__doc__.split("\n\n")[0])
-    parser.add_argument("path", metavar="RUN_DIR_OR_CHECKPOINT")
-    parser.add_argument("--difficulty", type=evaluation.arg_difficulty, default=10)
+    parser = probe.argument_parser("foot_placement.py", __doc__.split("\n\n")[0])
     parser.add_argument("--guide", type=evaluation.arg_guide_level, default=0.0)
-    parser.add_argument("--trials", type=evaluation.arg_positive_int, default=16)
-    parser.add_argument("--seed", type=evaluation.arg_seed, default=0)
-    parser.add_argument("--json", default=None, help="write the result here (atomically)")
-    parser.add_argument("overrides", nargs="*", metavar="env.KEY=VALUE")
     args = parser.parse_intermixed_args(argv)
     policy, env = probe.load(parser, args.path, args.overrides, args.difficulty, args.json)
     result = placement_rollout(policy, env, args.trials, args.difficulty, args.seed, args.guide)

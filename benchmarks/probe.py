@@ -22,6 +22,19 @@ import numpy as np
 from mjx_biped import evaluation
 
 
+def argument_parser(prog: str, description: str, trials: int = 16) -> Any:
+    """A probing benchmark's command line: a run or checkpoint, --difficulty, --trials,
+    --seed, --json and env.KEY=VALUE overrides (a benchmark adds its own options)."""
+    parser = evaluation.argument_parser(prog=prog, description=description)
+    parser.add_argument("path", metavar="RUN_DIR_OR_CHECKPOINT")
+    parser.add_argument("--difficulty", type=evaluation.arg_difficulty, default=10)
+    parser.add_argument("--trials", type=evaluation.arg_positive_int, default=trials)
+    parser.add_argument("--seed", type=evaluation.arg_seed, default=0)
+    parser.add_argument("--json", default=None, help="write the result here (atomically)")
+    parser.add_argument("overrides", nargs="*", metavar="env.KEY=VALUE")
+    return parser
+
+
 def load(parser: Any, path: str, overrides: list[str], difficulty: int,
          json_out: str | None) -> tuple[evaluation.Policy, evaluation.BipedEnv]:
     """A probing benchmark's policy and evaluation env from its command line, every bad

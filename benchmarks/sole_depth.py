@@ -63,13 +63,7 @@ def probe_rollout(policy: evaluation.Policy, env: evaluation.BipedEnv, trials: i
 def main(argv: list[str] | None = None) -> int:
     from throughput import run_meta, write_json
 
-    parser = evaluation.argument_parser(prog="sole_depth.py", description=__doc__.split("\n")[0])
-    parser.add_argument("path", metavar="RUN_DIR_OR_CHECKPOINT")
-    parser.add_argument("--difficulty", type=evaluation.arg_difficulty, default=10)
-    parser.add_argument("--trials", type=evaluation.arg_positive_int, default=16)
-    parser.add_argument("--seed", type=evaluation.arg_seed, default=0)
-    parser.add_argument("--json", default=None, help="write the result here (atomically)")
-    parser.add_argument("overrides", nargs="*", metavar="env.KEY=VALUE")
+    parser = probe.argument_parser("sole_depth.py", __doc__.split("\n")[0])
     args = parser.parse_intermixed_args(argv)
     overrides = ["env.termination.leg_in_terrain=false", *args.overrides]
     policy, env = probe.load(parser, args.path, overrides, args.difficulty, args.json)

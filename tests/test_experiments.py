@@ -250,23 +250,29 @@ def test_a_blind_run_under_a_depth_name_is_refused(tmp_path: pathlib.Path, capsy
     assert "holds a blind run under a depth run's name" in err[0] and "full-blind-s0" in err[0]
 
 
-def test_bad_input_exits_2_and_writes_nothing(tmp_path: pathlib.Path, capsys) -> None:
-    for argv, words in ((["table9"], ["unknown table", "ablations"]),
-                        ([], ["at least one table", "ablations"]),
-                        (["main", "--terrain", "moon"], ["invalid choice", "stairs"]),
-                        (["main", "--trials", "0"], ["--trials", "positive integer"]),
-                        (["main", "ppo.nope=1"], ["unknown config key"]),
-                        (["main", "--terrain", "flat", "ppo.nope=2"], ["unknown config key"]),
-                        (["main", "--time-budget", "-1"], ["--time-budget", "> 0"]),
-                        (["main", "export"], ["export stands alone", "--no-train"]),
-                        (["main", "--presets", "no-link"], ["trains no row", "full"]),
-                        (["ablations", "--presets", "nope"], ["'nope'", "no-curriculum"])):
+def _assert_usage_errors(cases: tuple, tmp_path: pathlib.Path, capsys) -> None:
+    """Each (argv, words): exit 2 with one stderr line holding every word; no results folder."""
+    for argv, words in cases:
         with pytest.raises(SystemExit) as info:
             experiments.main([*argv, "--results", str(tmp_path / "r")])
         assert info.value.code == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and all(w in err[0] for w in words), err
     assert not (tmp_path / "r").exists()
+
+
+def test_bad_input_exits_2_and_writes_nothing(tmp_path: pathlib.Path, capsys) -> None:
+    _assert_usage_errors(((["table9"], ["unknown table", "ablations"]),
+                          ([], ["at least one table", "ablations"]),
+                          (["main", "--terrain", "moon"], ["invalid choice", "stairs"]),
+                          (["main", "--trials", "0"], ["--trials", "positive integer"]),
+                          (["main", "ppo.nope=1"], ["unknown config key"]),
+                          (["main", "--terrain", "flat", "ppo.nope=2"], ["unknown config key"]),
+                          (["main", "--time-budget", "-1"], ["--time-budget", "> 0"]),
+                          (["main", "export"], ["export stands alone", "--no-train"]),
+                          (["main", "--presets", "no-link"], ["trains no row", "full"]),
+                          (["ablations", "--presets", "nope"], ["'nope'", "no-curriculum"])),
+                         tmp_path, capsys)
 
 
 def test_export_with_nothing_trained_writes_nothing(tmp_path: pathlib.Path, capsys) -> None:
@@ -570,7 +576,7 @@ def test_evaluate_variant_writes_its_record_once(tmp_path: pathlib.Path,
 
 def test_variant_bad_input_exits_2_and_writes_nothing(tmp_path: pathlib.Path, capsys) -> None:
     run = str(PATHCMD)
-    for argv, words in (
+    _assert_usage_errors((
             (["variant"], ["needs --run DIR"]),
             (["variant", "--run", str(tmp_path / "nowhere"), "--name", "x"],
              ["--run:", "no such run"]),
@@ -580,10 +586,4 @@ def test_variant_bad_input_exits_2_and_writes_nothing(tmp_path: pathlib.Path, ca
             (["variant", "--run", run, "--name", "x", "--terrain", "gaps"],
              ["trains steps, not gaps"]),
             (["variant", "--run", run, "--name", "x", "--seeds", "0", "1"], ["one --seeds"]),
-            (["main", "--run", run], ["belong to variant"])):
-        with pytest.raises(SystemExit) as info:
-            experiments.main([*argv, "--results", str(tmp_path / "r")])
-        assert info.value.code == 2
-        err = capsys.readouterr().err.strip().splitlines()
-        assert len(err) == 1 and all(w in err[0] for w in words), err
-    assert not (tmp_path / "r").exists()
+            (["main", "--run", run], ["belong to variant"])), tmp_path, capsys)
